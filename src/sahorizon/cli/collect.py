@@ -1,0 +1,65 @@
+"""``sahorizon collect`` and ``sahorizon inspect``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from tqdm import tqdm
+
+from sahorizon.envs.tasks import TASKS
+
+
+def collect(
+    task: Annotated[str, typer.Option(help=f"Task: one of {', '.join(TASKS)}.")],
+    episodes: Annotated[int, typer.Option(help="Successful demonstrations wanted in the file, "
+                                               "counting those already there.")] = 200,
+    out: Annotated[Path, typer.Option(help="Output HDF5 file (robomimic layout). An existing "
+                                           "file is resumed after the last seed it holds.")] = Path("data/demos.hdf5"),
+    seed: Annotated[int, typer.Option(help="First env seed; attempt i uses seed + i.")] = 0,
+    workers: Annotated[int, typer.Option(help="Parallel worker processes.")] = 1,
+    max_attempts: Annotated[int | None, typer.Option(help="Give up after this many attempts "
+                                                          "(default 3 x episodes + 10).")] = None,
+    valid_fraction: Annotated[float, typer.Option(help="Share of demos in mask/valid.")] = 0.1,
+) -> None:
+    """Collect scripted-expert demonstrations (successful episodes only) into OUT."""
+    from sahorizon.experts.collect import CollectConfig
+    from sahorizon.experts.collect import collect as run_collect
+
+    try:
+        cfg = CollectConfig(task, episodes, out, seed, workers, max_attempts, valid_fraction)
+    except (KeyError, ValueError) as err:
+        raise typer.BadParameter(str(err)) from None
+    bar = tqdm(total=episodes, desc=f"collect {task}", unit="demo")
+
+    def progress(demos: int, attempts: int, failures: int) -> None:
+        bar.n = demos
+        bar.set_postfix(attempts=attempts, failed=failures, refresh=False)
+        bar.refresh()
+
+    try:
+        summary = run_collect(cfg, progress)
+    finally:
+        bar.close()
+    if summary.resumed_from_seed is not None:
+        typer.echo(f"resumed at seed {summary.resumed_from_seed}")
+    rate = f"{summary.success_rate:.1%}" if summary.attempts else "n/a"
+    typer.echo(f"{summary.path}: {summary.demos} demos ({summary.written} new from "
+               f"{summary.attempts} attempts, expert success {rate})")
+    if summary.failed_seeds:
+        typer.echo(f"failed seeds: {summary.failed_seeds[:20]}{' ...' if len(summary.failed_seeds) > 20 else ''}")
+    if summary.demos < episodes:
+        typer.echo(f"stopped short of {episodes} demos after {cfg.attempt_budget} attempts", err=True)
+        raise typer.Exit(1)
+
+
+def inspect(path: Annotated[Path, typer.Argument(help="HDF5 demonstration file.")]) -> None:
+    """Validate a demonstration file and print a summary (demos, lengths, keys, action ranges)."""
+    from sahorizon.data.hdf5 import DemoFileError, summarize
+
+    try:
+        typer.echo(summarize(path))
+    except DemoFileError as err:
+        typer.echo(f"error: {err}", err=True)
+        raise typer.Exit(2) from None

@@ -1,0 +1,20 @@
+"""``sahorizon`` command line: thin sub-commands over library functions."""
+
+from __future__ import annotations
+
+import typer
+
+from sahorizon.cli import collect as collect_cmd
+
+app = typer.Typer(
+    name="sahorizon",
+    help="Adaptive execution horizons for action-chunking policies from Spatial Attention.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+app.command("collect")(collect_cmd.collect)
+app.command("inspect")(collect_cmd.inspect)
+
+if __name__ == "__main__":
+    app()

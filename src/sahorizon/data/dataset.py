@@ -1,0 +1,123 @@
+"""Training windows over demonstrations: observation history and action chunk per step.
+
+One sample per ``(episode, t)`` for every step ``t`` in ``[0, T-1]``: the history
+``o_{t-To+1..t}`` and the chunk ``A_t = [a_t .. a_{t+T_H-1}]`` (timeline.py), padded by
+repeating the first observation / the last action at the episode's edges, as Diffusion Policy
+does. Values are raw (physical units); normalisation belongs to the model, whose statistics
+come from ``fit_normalizer`` and travel with its weights.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from sahorizon.data.hdf5 import DemoFile
+from sahorizon.data.normalizer import MinMaxNormalizer
+from sahorizon.data.rotation import actions_to_rot6d
+from sahorizon.envs.tasks import LOW_DIM_KEYS
+from sahorizon.timeline import chunk_indices, obs_indices
+
+ACTION_KEY = "action"
+
+
+class SequenceDataset(Dataset):
+    """Windows over a split's demos, all held in memory (low-dim demos are a few MB).
+
+    ``rot6d=True`` converts actions to ``[pos(3), rot6d(6), gripper(1)]`` (rotation.py), since
+    the axis-angle part is discontinuous at angle π; the executor converts back.
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        task: str | None = None,
+        obs_keys: Sequence[str] = LOW_DIM_KEYS,
+        obs_horizon: int = 2,
+        pred_horizon: int = 16,
+        split: str | None = "train",
+        rot6d: bool = True,
+    ) -> None:
+        if obs_horizon < 1 or pred_horizon < 1:
+            raise ValueError(f"obs_horizon and pred_horizon must be >= 1, got {obs_horizon} and {pred_horizon}")
+        if not obs_keys:
+            raise ValueError("obs_keys must name at least one observation key")
+        self.path = Path(path)
+        self.obs_keys = tuple(obs_keys)
+        self.obs_horizon = obs_horizon
+        self.pred_horizon = pred_horizon
+        self.split = split
+        self.rot6d = rot6d
+        with DemoFile(self.path, task=task, obs_keys=self.obs_keys) as f:
+            names = f.demo_names if split is None else f.split(split)
+            if not names:
+                which = "the file" if split is None else f"mask/{split}"
+                raise ValueError(f"{self.path}: {which} has no demos; cannot build a dataset from it")
+            self.task = f.task
+            episodes = [f.load(n) for n in names]
+        for ep, name in zip(episodes, names):
+            for key in self.obs_keys:
+                if ep.obs[key].ndim != 2:
+                    raise ValueError(
+                        f"{self.path}: data/{name}/obs/{key} has shape {ep.obs[key].shape}; "
+                        "SequenceDataset takes low-dim (T, D) observations only"
+                    )
+        self.episode_names = list(names)
+        self.episode_lengths = np.array([ep.length for ep in episodes], dtype=np.int64)
+        # Frames of all episodes concatenated; episode e occupies [starts[e], starts[e] + len[e]).
+        self._starts = np.concatenate([[0], np.cumsum(self.episode_lengths)[:-1]]).astype(np.int64)
+        self._obs = {k: np.concatenate([ep.obs[k] for ep in episodes]).astype(np.float32) for k in self.obs_keys}
+        actions = np.concatenate([ep.actions for ep in episodes])  # float64: rotation maths first
+        self._actions = (actions_to_rot6d(actions) if rot6d else actions).astype(np.float32)
+        # Sample i -> (episode, t); every frame is a sample.
+        self._sample_episode = np.repeat(np.arange(len(episodes)), self.episode_lengths)
+        self._sample_step = np.concatenate([np.arange(n) for n in self.episode_lengths])
+
+    @property
+    def num_episodes(self) -> int:
+        return len(self.episode_names)
+
+    @property
+    def action_dim(self) -> int:
+        return int(self._actions.shape[1])
+
+    @property
+    def obs_dims(self) -> dict[str, int]:
+        return {k: int(v.shape[1]) for k, v in self._obs.items()}
+
+    def __len__(self) -> int:
+        return int(self._sample_step.shape[0])
+
+    def __getitem__(self, index: int) -> dict[str, dict[str, torch.Tensor] | torch.Tensor]:
+        """``{"obs": {key: (To, D)}, "action": (T_H, action_dim)}``, float32, raw values."""
+        if not -len(self) <= index < len(self):
+            raise IndexError(f"index {index} out of range for dataset of {len(self)} samples")
+        index = int(index) % len(self)
+        ep = int(self._sample_episode[index])
+        t = int(self._sample_step[index])
+        length = int(self.episode_lengths[ep])
+        start = self._starts[ep]
+        oi = start + obs_indices(t, self.obs_horizon, length)
+        ci = start + chunk_indices(t, self.pred_horizon, length)
+        return {
+            "obs": {k: torch.from_numpy(v[oi]) for k, v in self._obs.items()},
+            ACTION_KEY: torch.from_numpy(self._actions[ci]),
+        }
+
+    def frames(self) -> dict[str, np.ndarray]:
+        """Every frame of the split, ``{key: (N, D)}`` for each obs key and ``"action"`` (copies)."""
+        out = {k: v.copy() for k, v in self._obs.items()}
+        out[ACTION_KEY] = self._actions.copy()
+        return out
+
+
+def fit_normalizer(dataset: SequenceDataset, min_range: float = 1e-4) -> MinMaxNormalizer:
+    """Min–max statistics over all frames of the dataset's split (obs keys and ``"action"``).
+
+    Fit on frames rather than windows, so padded repeats at episode edges do not weigh in.
+    """
+    return MinMaxNormalizer.fit(dataset.frames(), min_range=min_range)

@@ -1,0 +1,531 @@
+"""robomimic's HDF5 demonstration layout: a validating reader and a crash-tolerant writer.
+
+Layout (robomimic v0.x, what its published PH/MH datasets contain)::
+
+    data/                       attrs: total (int, sum of num_samples),
+    │                                  env_args (JSON: {"env_name", "env_version", "type", "env_kwargs"})
+    ├── demo_0/                 attrs: num_samples (int), optional model_file (MJCF XML), seed (ours)
+    │   ├── obs/<key>           (T, ...)  o_0 .. o_{T-1}
+    │   ├── next_obs/<key>      (T, ...)  o_1 .. o_T (optional for us)
+    │   ├── actions             (T, 7)    a_t applied after observing o_t
+    │   ├── states              (T, S)    flattened MuJoCo state at o_t
+    │   ├── rewards             (T,)
+    │   └── dones               (T,)
+    └── demo_1/ ...
+    mask/train, mask/valid      1-D fixed-length byte strings (b"demo_0", ...); other masks
+                                (e.g. 20_percent) may exist and are accepted.
+
+Why validate on open: a file with one short obs array otherwise fails deep inside a training
+loop with an index error; here it fails at once naming the file, the demo and the key.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from sahorizon.envs.tasks import ENV_NAME_TO_TASK, LOW_DIM_KEYS, get_task
+
+ACTION_DIM = 7  # OSC pose: pos(3), axis-angle(3), gripper(1)
+_DEMO_RE = re.compile(r"^demo_(\d+)$")
+
+
+class DemoFileError(ValueError):
+    """A demonstration file does not follow the layout; the message names file, demo and key."""
+
+
+# ---------------------------------------------------------------------------- episode
+
+
+@dataclass
+class Episode:
+    """One demonstration, ``T`` steps; arrays are indexed by control step (see timeline.py)."""
+
+    obs: dict[str, np.ndarray]  # key -> (T, ...)
+    actions: np.ndarray  # (T, 7)
+    states: np.ndarray  # (T, S)
+    rewards: np.ndarray  # (T,)
+    dones: np.ndarray  # (T,)
+    next_obs: dict[str, np.ndarray] | None = None  # key -> (T, ...)
+    attrs: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.actions = np.asarray(self.actions)
+        self.states = np.asarray(self.states)
+        self.rewards = np.asarray(self.rewards)
+        self.dones = np.asarray(self.dones)
+        self.obs = {k: np.asarray(v) for k, v in self.obs.items()}
+        if self.next_obs is not None:
+            self.next_obs = {k: np.asarray(v) for k, v in self.next_obs.items()}
+        if self.actions.ndim != 2 or self.actions.shape[1] != ACTION_DIM:
+            raise ValueError(f"Episode: actions must have shape (T, {ACTION_DIM}), got {self.actions.shape}")
+        t = self.actions.shape[0]
+        if t == 0:
+            raise ValueError("Episode: actions has 0 rows; an episode needs at least one step")
+        expected_ndim = {"states": 2, "rewards": 1, "dones": 1}
+        for name, ndim in expected_ndim.items():
+            arr = getattr(self, name)
+            if arr.ndim != ndim or arr.shape[0] != t:
+                want = f"({t}, S)" if ndim == 2 else f"({t},)"
+                raise ValueError(
+                    f"Episode: {name} has shape {arr.shape}, expected {want} to match actions {self.actions.shape}"
+                )
+        for group_name, group in (("obs", self.obs), ("next_obs", self.next_obs or {})):
+            for key, arr in group.items():
+                if arr.ndim == 0 or arr.shape[0] != t:
+                    raise ValueError(
+                        f"Episode: {group_name}/{key} has shape {arr.shape}, "
+                        f"expected {t} rows to match actions {self.actions.shape}"
+                    )
+
+    @property
+    def length(self) -> int:
+        return int(self.actions.shape[0])
+
+
+# ---------------------------------------------------------------------------- writer
+
+
+class DemoWriter:
+    """Appends episodes to a robomimic-layout file, so that an interrupted collection resumes.
+
+    Each ``append`` writes all datasets, then the ``num_samples`` attribute *last*, then
+    flushes: a demo group without ``num_samples`` was cut off mid-write and is deleted the
+    next time the file is opened (listed in ``removed_incomplete``). Masks are rewritten on
+    ``close`` so that they always cover every finished demo.
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        env_args: Mapping[str, Any],
+        compression: str | None = "gzip",
+        valid_fraction: float = 0.1,
+        mask_seed: int = 0,
+    ) -> None:
+        if "env_name" not in env_args:
+            raise ValueError(f"env_args must contain 'env_name'; got keys {sorted(env_args)}")
+        self._path = Path(path)
+        self._compression = compression
+        self._compression_opts = 1 if compression == "gzip" else None  # level 1: fast, most of the gain
+        self._mask_args = (valid_fraction, mask_seed)
+        self._path.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            self._file: h5py.File | None = h5py.File(self._path, "a")
+        except OSError as err:
+            raise OSError(f"{self._path}: cannot open as HDF5 for appending ({err})") from err
+        try:
+            self._data = self._file.require_group("data")
+            if "env_args" in self._data.attrs:
+                existing = _parse_env_args(self._data.attrs["env_args"], self._path)
+                if existing["env_name"] != env_args["env_name"]:
+                    raise ValueError(
+                        f"{self._path}: file holds env_name {existing['env_name']!r}, "
+                        f"cannot append demos for {env_args['env_name']!r}"
+                    )
+            else:
+                self._data.attrs["env_args"] = json.dumps(dict(env_args))
+            self._removed = [n for n in _sorted_demo_names(self._data) if "num_samples" not in self._data[n].attrs]
+            for name in self._removed:
+                del self._data[name]
+            self._data.attrs["total"] = int(sum(int(self._data[n].attrs["num_samples"]) for n in self.demo_names))
+            self._file.flush()
+        except BaseException:
+            self._file.close()
+            self._file = None
+            raise
+
+    @property
+    def path(self) -> Path:
+        return self._path
+
+    @property
+    def removed_incomplete(self) -> list[str]:
+        """Demo groups deleted on open because an earlier run was interrupted while writing them."""
+        return list(self._removed)
+
+    @property
+    def demo_names(self) -> list[str]:
+        return _sorted_demo_names(self._open_data())
+
+    @property
+    def num_demos(self) -> int:
+        return len(self.demo_names)
+
+    def demo_seeds(self) -> list[int]:
+        """The ``seed`` attribute of every finished demo that has one (how collection resumes)."""
+        data = self._open_data()
+        return [int(data[n].attrs["seed"]) for n in self.demo_names if "seed" in data[n].attrs]
+
+    def append(self, episode: Episode) -> str:
+        """Write ``episode`` as ``demo_<max index + 1>`` and flush; returns the demo name."""
+        data = self._open_data()
+        names = self.demo_names
+        index = (_demo_index(names[-1]) + 1) if names else 0
+        name = f"demo_{index}"
+        group = data.create_group(name)
+        try:
+            for key, arr in episode.obs.items():
+                self._write(group, f"obs/{key}", arr)
+            for key, arr in (episode.next_obs or {}).items():
+                self._write(group, f"next_obs/{key}", arr)
+            self._write(group, "actions", np.asarray(episode.actions, dtype=np.float64))
+            self._write(group, "states", np.asarray(episode.states, dtype=np.float64))
+            self._write(group, "rewards", np.asarray(episode.rewards, dtype=np.float64))
+            self._write(group, "dones", np.asarray(episode.dones, dtype=np.int64))
+            for key, value in episode.attrs.items():
+                if key == "num_samples":
+                    continue  # ours to write, last
+                group.attrs[key] = value
+            group.attrs["num_samples"] = episode.length  # last: marks the group complete
+        except BaseException:
+            del data[name]
+            raise
+        data.attrs["total"] = int(data.attrs.get("total", 0)) + episode.length
+        self._file.flush()  # type: ignore[union-attr]
+        return name
+
+    def write_masks(self, valid_fraction: float | None = None, seed: int | None = None) -> None:
+        """(Re)write ``mask/train`` and ``mask/valid``, split by episode, deterministically.
+
+        ``round(valid_fraction · N)`` demos, at least one when ``N >= 2`` and never all, go to
+        ``valid``, drawn by a seeded permutation. Other masks (e.g. ``20_percent``) are kept.
+        """
+        valid_fraction = self._mask_args[0] if valid_fraction is None else valid_fraction
+        seed = self._mask_args[1] if seed is None else seed
+        if not 0.0 <= valid_fraction < 1.0:
+            raise ValueError(f"valid_fraction must be in [0, 1), got {valid_fraction}")
+        self._mask_args = (valid_fraction, seed)
+        names = self.demo_names
+        n = len(names)
+        n_valid = int(round(valid_fraction * n))
+        if n >= 2 and valid_fraction > 0:
+            n_valid = min(max(n_valid, 1), n - 1)
+        else:
+            n_valid = 0
+        order = np.random.default_rng(seed).permutation(n)
+        valid_set = {names[i] for i in order[:n_valid]}
+        valid = [nm for nm in names if nm in valid_set]
+        train = [nm for nm in names if nm not in valid_set]
+        mask = self._file.require_group("mask")  # type: ignore[union-attr]
+        for split, members in (("train", train), ("valid", valid)):
+            if split in mask:
+                del mask[split]
+            mask.create_dataset(split, data=np.array(members, dtype="S") if members else np.zeros((0,), dtype="S1"))
+        self._file.flush()  # type: ignore[union-attr]
+
+    def close(self) -> None:
+        if self._file is None:
+            return
+        try:
+            self.write_masks()
+        finally:
+            self._file.close()
+            self._file = None
+
+    def __enter__(self) -> DemoWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def _open_data(self) -> h5py.Group:
+        if self._file is None:
+            raise ValueError(f"{self._path}: DemoWriter is closed")
+        return self._data
+
+    def _write(self, group: h5py.Group, name: str, arr: np.ndarray) -> None:
+        arr = np.asarray(arr)
+        # Compressing scalars per step costs more than it saves; chunked gzip only pays off for arrays.
+        if self._compression and arr.size > 64:
+            group.create_dataset(name, data=arr, compression=self._compression, compression_opts=self._compression_opts)
+        else:
+            group.create_dataset(name, data=arr)
+
+
+# ---------------------------------------------------------------------------- reader
+
+
+class DemoFile:
+    """Read-only view of a robomimic-layout file, validated on open.
+
+    ``obs_keys`` are the observation keys that must be present (with ``T`` rows) in every demo
+    and that ``load`` returns. When the task is known (given, or inferred from ``env_name``)
+    the ``object`` key must have that task's width.
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        task: str | None = None,
+        obs_keys: Sequence[str] = LOW_DIM_KEYS,
+    ) -> None:
+        self._path = Path(path)
+        self._obs_keys = tuple(obs_keys)
+        expected_env = get_task(task).env_name if task is not None else None
+        if not self._path.is_file():
+            raise DemoFileError(f"{self._path}: no such file")
+        try:
+            self._file: h5py.File | None = h5py.File(self._path, "r")
+        except OSError as err:
+            raise DemoFileError(f"{self._path}: not a readable HDF5 file ({err})") from None
+        try:
+            self._validate(expected_env)
+        except BaseException:
+            self.close()
+            raise
+
+    # ------------------------------------------------------------------ validation
+
+    def _fail(self, where: str, what: str) -> DemoFileError:
+        return DemoFileError(f"{self._path}: {where}: {what}")
+
+    def _validate(self, expected_env: str | None) -> None:
+        f = self._h5
+        if "data" not in f or not isinstance(f["data"], h5py.Group):
+            raise DemoFileError(f"{self._path}: no 'data' group (top level has: {', '.join(f.keys()) or 'nothing'})")
+        data = f["data"]
+        if "env_args" not in data.attrs:
+            raise self._fail("data", "missing attribute 'env_args'")
+        self._env_args = _parse_env_args(data.attrs["env_args"], self._path)
+        env_name = self._env_args["env_name"]
+        if expected_env is not None and env_name != expected_env:
+            raise self._fail("data.attrs['env_args']", f"env_name is {env_name!r}, expected {expected_env!r}")
+        task_name = ENV_NAME_TO_TASK.get(env_name)
+        object_dim = get_task(task_name).object_dim if task_name is not None else None
+
+        self._demo_names = _sorted_demo_names(data)
+        self._lengths: dict[str, int] = {}
+        for name in self._demo_names:
+            self._lengths[name] = self._validate_demo(data[name], f"data/{name}", object_dim)
+
+        self._masks: dict[str, list[str]] = {}
+        if "mask" in f:
+            known = set(self._demo_names)
+            for mask_name, ds in f["mask"].items():
+                if not isinstance(ds, h5py.Dataset) or ds.ndim != 1:
+                    raise self._fail(f"mask/{mask_name}", "must be a 1-D dataset of demo names")
+                members = [_to_str(x) for x in ds[()]]
+                for member in members:
+                    if member not in known:
+                        raise self._fail(f"mask/{mask_name}", f"references {member!r}, which is not a demo in data/")
+                self._masks[mask_name] = _sort_names(members)
+
+    def _validate_demo(self, group: h5py.Group, where: str, object_dim: int | None) -> int:
+        if not isinstance(group, h5py.Group):
+            raise self._fail(where, "is not a group")
+        for key in ("actions", "states", "rewards", "dones"):
+            if key not in group:
+                raise self._fail(f"{where}/{key}", "missing")
+        actions = group["actions"]
+        if actions.ndim != 2 or actions.shape[1] != ACTION_DIM:
+            raise self._fail(f"{where}/actions", f"has shape {actions.shape}, expected (T, {ACTION_DIM})")
+        t = actions.shape[0]
+        if t == 0:
+            raise self._fail(f"{where}/actions", "has 0 rows")
+        values = actions[()]
+        if not np.all(np.isfinite(values)):
+            row = int(np.argwhere(~np.isfinite(values))[0, 0])
+            raise self._fail(f"{where}/actions", f"has a non-finite value at row {row}")
+        for key, ndim in (("states", 2), ("rewards", 1), ("dones", 1)):
+            shape = group[key].shape
+            if len(shape) != ndim:
+                raise self._fail(f"{where}/{key}", f"has shape {shape}, expected {'(T, S)' if ndim == 2 else '(T,)'}")
+            if shape[0] != t:
+                raise self._fail(f"{where}/{key}", f"has {shape[0]} rows, actions has {t}")
+        obs = group.get("obs")
+        for key in self._obs_keys:
+            if obs is None or key not in obs:
+                available = ", ".join(obs.keys()) if obs is not None else "no obs group"
+                raise self._fail(f"{where}/obs/{key}", f"missing (available: {available})")
+            shape = obs[key].shape
+            if len(shape) == 0 or shape[0] != t:
+                raise self._fail(f"{where}/obs/{key}", f"has {shape[0] if shape else 0} rows, actions has {t}")
+            if key == "object" and object_dim is not None and shape[1:] != (object_dim,):
+                want = f"(T, {object_dim}) for {self.env_name}"
+                raise self._fail(f"{where}/obs/object", f"has shape {shape}, expected {want}")
+        if "num_samples" in group.attrs and int(group.attrs["num_samples"]) != t:
+            raise self._fail(where, f"attribute num_samples is {int(group.attrs['num_samples'])}, actions has {t} rows")
+        return t
+
+    # ------------------------------------------------------------------ API
+
+    @property
+    def _h5(self) -> h5py.File:
+        if self._file is None:
+            raise ValueError(f"{self._path}: DemoFile is closed")
+        return self._file
+
+    @property
+    def path(self) -> Path:
+        return self._path
+
+    @property
+    def env_args(self) -> dict[str, Any]:
+        return json.loads(json.dumps(self._env_args))  # a copy the caller may mutate
+
+    @property
+    def env_name(self) -> str:
+        return self._env_args["env_name"]
+
+    @property
+    def task(self) -> str | None:
+        """Our task name (``lift``) for the file's ``env_name``, or None for other environments."""
+        return ENV_NAME_TO_TASK.get(self.env_name)
+
+    @property
+    def obs_keys(self) -> tuple[str, ...]:
+        return self._obs_keys
+
+    @property
+    def demo_names(self) -> list[str]:
+        """Demo names by numeric index (``demo_2`` before ``demo_10``)."""
+        return list(self._demo_names)
+
+    @property
+    def lengths(self) -> dict[str, int]:
+        return dict(self._lengths)
+
+    @property
+    def mask_names(self) -> list[str]:
+        return sorted(self._masks)
+
+    def split(self, name: str) -> list[str]:
+        """Demo names in ``mask/<name>``, by numeric index."""
+        if name not in self._masks:
+            raise KeyError(f"{self._path}: no mask {name!r}; available: {', '.join(sorted(self._masks)) or '(none)'}")
+        return list(self._masks[name])
+
+    def obs_shapes(self) -> dict[str, tuple[int, ...]]:
+        """Per-frame shape of every obs key in the first demo (all keys, not only ``obs_keys``)."""
+        if not self._demo_names:
+            return {}
+        obs = self._h5["data"][self._demo_names[0]].get("obs")
+        return {} if obs is None else {k: tuple(v.shape[1:]) for k, v in obs.items()}
+
+    def load(self, demo: str, next_obs: bool = False) -> Episode:
+        """Read one demo: the requested obs keys (float64), actions, states, rewards, dones, attrs.
+
+        ``next_obs`` is read only when asked for, since robomimic stores it as a second full
+        copy of the observations and most consumers never need it.
+        """
+        if demo not in self._lengths:
+            raise KeyError(f"{self._path}: no demo {demo!r}; demos: {_abbrev(self._demo_names)}")
+        group = self._h5["data"][demo]
+        obs = {k: np.asarray(group["obs"][k][()], dtype=np.float64) for k in self._obs_keys}
+        nxt = None
+        if next_obs:
+            if "next_obs" not in group:
+                raise self._fail(f"data/{demo}/next_obs", "missing")
+            nxt = {}
+            for k in self._obs_keys:
+                if k not in group["next_obs"]:
+                    raise self._fail(f"data/{demo}/next_obs/{k}", "missing")
+                nxt[k] = np.asarray(group["next_obs"][k][()], dtype=np.float64)
+        try:
+            return Episode(
+                obs=obs,
+                actions=np.asarray(group["actions"][()], dtype=np.float64),
+                states=np.asarray(group["states"][()], dtype=np.float64),
+                rewards=np.asarray(group["rewards"][()], dtype=np.float64),
+                dones=np.asarray(group["dones"][()]),
+                next_obs=nxt,
+                attrs={k: _attr_value(v) for k, v in group.attrs.items()},
+            )
+        except ValueError as err:
+            raise self._fail(f"data/{demo}", str(err)) from None
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._demo_names)
+
+    def __len__(self) -> int:
+        return len(self._demo_names)
+
+    def close(self) -> None:
+        if self._file is not None:
+            self._file.close()
+            self._file = None
+
+    def __enter__(self) -> DemoFile:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def summarize(path: str | Path) -> str:
+    """A short human-readable summary of a demo file (for ``sahorizon data info`` and logs)."""
+    with DemoFile(path, obs_keys=()) as f:
+        lengths = np.array(list(f.lengths.values()), dtype=np.int64)
+        lines = [f"{f.path}", f"  env: {f.env_name} (task: {f.task or 'unknown'})"]
+        lines.append(f"  demos: {len(f)}, samples: {int(lengths.sum()) if lengths.size else 0}")
+        if lengths.size:
+            lines.append(f"  length: min {lengths.min()}, mean {lengths.mean():.1f}, max {lengths.max()}")
+        shapes = f.obs_shapes()
+        if shapes:
+            lines.append("  obs: " + ", ".join(f"{k} {shape}" for k, shape in shapes.items()))
+        if lengths.size:
+            data = f._h5["data"]
+            acts = [data[n]["actions"][()] for n in f.demo_names]
+            lo = np.min([a.min(axis=0) for a in acts], axis=0)
+            hi = np.max([a.max(axis=0) for a in acts], axis=0)
+            lines.append("  action min: " + " ".join(f"{v:+.3f}" for v in lo))
+            lines.append("  action max: " + " ".join(f"{v:+.3f}" for v in hi))
+        masks = f.mask_names
+        lines.append("  masks: " + (", ".join(f"{m} ({len(f.split(m))})" for m in masks) if masks else "(none)"))
+        return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------------- helpers
+
+
+def _parse_env_args(raw: Any, path: Path) -> dict[str, Any]:
+    text = _to_str(raw)
+    try:
+        env_args = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise DemoFileError(f"{path}: data.attrs['env_args']: not valid JSON ({err})") from None
+    if not isinstance(env_args, dict) or "env_name" not in env_args:
+        raise DemoFileError(f"{path}: data.attrs['env_args']: JSON object without 'env_name'")
+    return env_args
+
+
+def _to_str(x: Any) -> str:
+    if isinstance(x, (bytes, np.bytes_)):
+        return x.decode("utf-8")
+    return str(x)
+
+
+def _attr_value(v: Any) -> Any:
+    if isinstance(v, (bytes, np.bytes_)):
+        return v.decode("utf-8")
+    if isinstance(v, np.generic):
+        return v.item()
+    return v
+
+
+def _demo_index(name: str) -> int:
+    m = _DEMO_RE.match(name)
+    assert m is not None, name
+    return int(m.group(1))
+
+
+def _sort_names(names: Sequence[str]) -> list[str]:
+    return sorted(names, key=lambda n: (0, _demo_index(n), "") if _DEMO_RE.match(n) else (1, 0, n))
+
+
+def _sorted_demo_names(data: h5py.Group) -> list[str]:
+    return sorted((n for n in data.keys() if _DEMO_RE.match(n)), key=_demo_index)
+
+
+def _abbrev(names: Sequence[str], n: int = 5) -> str:
+    if not names:
+        return "(none)"
+    return ", ".join(names[:n]) + (f", ... ({len(names)} in all)" if len(names) > n else "")

@@ -1,0 +1,204 @@
+"""robosuite 1.5 + MuJoCo adapter: Panda, absolute OSC pose actions, robomimic observation keys.
+
+Actions are 7-D and absolute in the world frame: ``[x, y, z, ax, ay, az, gripper]`` with the
+rotation as an axis-angle vector of the gripper *site* orientation (the frame robosuite's
+absolute OSC tracks) and gripper -1 open / +1 closed. Absolute actions are not clipped to
+``action_spec``.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import logging
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from sahorizon.envs.tasks import CONTROL_FREQ_HZ, TaskSpec, get_task
+
+
+class _DropBelowError(logging.Filter):
+    def filter(self, record: logging.LogRecord) -> bool:
+        return record.levelno >= logging.ERROR
+
+
+def _quiet_robosuite() -> None:
+    """Silence robosuite's per-env controller warnings and import-time notices, in one place.
+
+    robosuite logs through the ``robosuite_logs`` logger, which it configures at import; a filter
+    on the logger object survives that configuration. Errors still come through.
+    """
+    logger = logging.getLogger("robosuite_logs")
+    if not any(isinstance(f, _DropBelowError) for f in logger.filters):
+        logger.addFilter(_DropBelowError())
+
+
+_quiet_robosuite()
+import robosuite  # noqa: E402  (after the logging filter on purpose)
+from robosuite.controllers import load_composite_controller_config  # noqa: E402
+
+Obs = dict[str, np.ndarray]
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """How an environment is built. ``cameras`` empty means low-dim only (no renderer at all)."""
+
+    task: str
+    cameras: tuple[str, ...] = ()
+    image_size: int = 84
+    horizon: int | None = None  # None: the task's own limit
+
+    def __post_init__(self) -> None:
+        get_task(self.task)  # validates the name
+        if self.image_size <= 0:
+            raise ValueError(f"image_size must be positive, got {self.image_size}")
+        if self.horizon is not None and self.horizon <= 0:
+            raise ValueError(f"horizon must be positive, got {self.horizon}")
+
+    @property
+    def spec(self) -> TaskSpec:
+        return get_task(self.task)
+
+    @property
+    def max_steps(self) -> int:
+        return self.horizon if self.horizon is not None else self.spec.horizon
+
+
+def absolute_osc_controller_config() -> dict[str, Any]:
+    """robosuite's BASIC composite config with the arm switched to absolute world-frame poses."""
+    cfg = load_composite_controller_config(controller="BASIC", robot="Panda")
+    cfg = copy.deepcopy(cfg)
+    # Drop parts the Panda lacks so robosuite does not warn about them on every env.
+    cfg["body_parts"] = {"right": cfg["body_parts"]["right"]}
+    cfg["body_parts"]["right"]["input_type"] = "absolute"
+    cfg["body_parts"]["right"]["input_ref_frame"] = "world"
+    return cfg
+
+
+@dataclass
+class StepResult:
+    obs: Obs
+    reward: float
+    done: bool
+    success: bool
+    info: dict[str, Any] = field(default_factory=dict)
+
+
+class RobosuiteEnv:
+    """One robosuite task behind a small protocol: ``reset(seed)``, ``step``, state get/set.
+
+    ``reset(seed)`` is deterministic: robosuite draws object placements and the robot's initial
+    joint noise from one generator (``env.rng``), which we re-seed in place.
+    """
+
+    def __init__(self, config: EnvConfig):
+        self.config = config
+        self.spec = config.spec
+        self._env_kwargs = self._make_env_kwargs()
+        self._env = robosuite.make(self.spec.env_name, **self._env_kwargs)
+        self._steps = 0
+
+    def _make_env_kwargs(self) -> dict[str, Any]:
+        cams = list(self.config.cameras)
+        kwargs: dict[str, Any] = dict(
+            robots=["Panda"],
+            controller_configs=absolute_osc_controller_config(),
+            has_renderer=False,
+            has_offscreen_renderer=bool(cams),
+            use_camera_obs=bool(cams),
+            use_object_obs=True,
+            reward_shaping=False,
+            control_freq=CONTROL_FREQ_HZ,
+            horizon=self.config.max_steps,
+            ignore_done=True,  # we stop episodes ourselves, on success or at max_steps
+            hard_reset=False,
+        )
+        if cams:
+            kwargs.update(camera_names=cams, camera_heights=self.config.image_size,
+                          camera_widths=self.config.image_size)
+        kwargs.update(dict(self.spec.env_kwargs))
+        return kwargs
+
+    # ----------------------------------------------------------------- protocol
+    @property
+    def action_dim(self) -> int:
+        return 7
+
+    @property
+    def max_steps(self) -> int:
+        return self.config.max_steps
+
+    def reset(self, seed: int) -> Obs:
+        """Reset to the initial state drawn from ``seed``; same seed, same observation."""
+        fresh = np.random.default_rng(seed)
+        self._env.rng.bit_generator.state = fresh.bit_generator.state
+        self._env.reset()
+        self._steps = 0
+        return self._observe()
+
+    def step(self, action: np.ndarray) -> StepResult:
+        """Apply one absolute 7-D action ``(7,)``; returns robomimic-keyed observations."""
+        action = np.asarray(action, dtype=np.float64)
+        if action.shape != (7,):
+            raise ValueError(f"action must have shape (7,), got {action.shape}")
+        if not np.all(np.isfinite(action)):
+            raise ValueError(f"action has non-finite values: {action}")
+        _, reward, _, info = self._env.step(action)
+        self._steps += 1
+        success = self.is_success()
+        done = success or self._steps >= self.max_steps
+        return StepResult(self._observe(), float(reward), done, success, info)
+
+    def is_success(self) -> bool:
+        return bool(self._env._check_success())
+
+    def get_state(self) -> np.ndarray:
+        """Flattened MuJoCo state ``(S,)``: robomimic's ``states`` (time, qpos, qvel, ...)."""
+        return np.array(self._env.sim.get_state().flatten())
+
+    def set_state(self, state: np.ndarray) -> Obs:
+        """Restore a flattened state and return the observation there (relative obs refreshed)."""
+        state = np.asarray(state, dtype=np.float64)
+        expected = self.get_state().shape
+        if state.shape != expected:
+            raise ValueError(f"state must have shape {expected} for {self.spec.name}, got {state.shape}")
+        self._env.sim.set_state_from_flattened(state)
+        self._env.sim.forward()
+        return self._observe()
+
+    # ----------------------------------------------------------------- helpers
+    def _observe(self) -> Obs:
+        # Force: relative observables (``*_to_robot0_eef_*``) are stale right after a reset or
+        # a state edit otherwise.
+        raw = self._env._get_observations(force_update=True)
+        obs: Obs = {
+            "object": np.concatenate([np.atleast_1d(np.asarray(raw[k], dtype=np.float64))
+                                      for k in self.spec.object_observables]),
+            "robot0_eef_pos": np.asarray(raw["robot0_eef_pos"], dtype=np.float64),
+            "robot0_eef_quat": np.asarray(raw["robot0_eef_quat"], dtype=np.float64),
+            "robot0_gripper_qpos": np.asarray(raw["robot0_gripper_qpos"], dtype=np.float64),
+            # Not robomimic keys, but what absolute actions are expressed in.
+            "robot0_eef_quat_site": np.asarray(raw["robot0_eef_quat_site"], dtype=np.float64),
+        }
+        for cam in self.config.cameras:
+            # MuJoCo renders bottom-up; flip so row 0 is the top of the picture.
+            obs[f"{cam}_image"] = np.ascontiguousarray(raw[f"{cam}_image"][::-1])
+        return obs
+
+    @property
+    def raw(self):
+        """The underlying robosuite env (experts read true object poses from it)."""
+        return self._env
+
+    def env_args(self) -> dict[str, Any]:
+        """robomimic's ``env_args`` attribute: what it needs to rebuild this env."""
+        kwargs = {k: v for k, v in self._env_kwargs.items() if k != "robots"}
+        kwargs["robots"] = list(self._env_kwargs["robots"])
+        return {"env_name": self.spec.env_name, "env_version": robosuite.__version__, "type": 1,
+                "env_kwargs": json.loads(json.dumps(kwargs))}
+
+    def close(self) -> None:
+        self._env.close()
