@@ -50,6 +50,9 @@ class EnvConfig:
     cameras: tuple[str, ...] = ()
     image_size: int = 84
     horizon: int | None = None  # None: the task's own limit
+    # Seeds what robosuite draws once, when it builds the model (Lift's cube size), so that every
+    # process builds the same world; per-episode randomness comes from ``reset(seed)``.
+    model_seed: int = 0
 
     def __post_init__(self) -> None:
         get_task(self.task)  # validates the name
@@ -115,6 +118,7 @@ class RobosuiteEnv:
             horizon=self.config.max_steps,
             ignore_done=True,  # we stop episodes ourselves, on success or at max_steps
             hard_reset=False,
+            seed=self.config.model_seed,
         )
         if cams:
             kwargs.update(camera_names=cams, camera_heights=self.config.image_size,
@@ -171,8 +175,10 @@ class RobosuiteEnv:
 
     # ----------------------------------------------------------------- helpers
     def _observe(self) -> Obs:
-        # Force: relative observables (``*_to_robot0_eef_*``) are stale right after a reset or
-        # a state edit otherwise.
+        # Relative observables (``*_to_robot0_eef_*``) read the sensor cache that the same pass
+        # is filling, so robosuite's own step/reset observation leaves them one pass stale (by up
+        # to ~4e-4 m, measured). Refresh the cache first, then read: obs then match the state.
+        self._env._update_observables(force=True)
         raw = self._env._get_observations(force_update=True)
         obs: Obs = {
             "object": np.concatenate([np.atleast_1d(np.asarray(raw[k], dtype=np.float64))

@@ -1,0 +1,110 @@
+import numpy as np
+import pytest
+
+from sahorizon.envs.robosuite_env import EnvConfig
+from sahorizon.envs.tasks import LOW_DIM_KEYS, TASKS
+
+
+def _hold_actions(obs, n, seed=0):
+    rng = np.random.default_rng(seed)
+    base = np.r_[obs["robot0_eef_pos"], np.pi, 0.0, 0.0, -1.0]
+    return [base + np.r_[rng.normal(0, 0.01, 3), 0, 0, 0, 0] for _ in range(n)]
+
+
+@pytest.mark.parametrize("task", list(TASKS))
+def test_low_dim_observations_have_robomimic_keys_and_widths(make_env, task):
+    obs = make_env(task).reset(0)
+    for key in LOW_DIM_KEYS:
+        assert key in obs
+    assert obs["object"].shape == (TASKS[task].object_dim,)
+    assert obs["robot0_eef_quat"].shape == (4,) and obs["robot0_gripper_qpos"].shape == (2,)
+
+
+@pytest.mark.parametrize("task", ["lift", "square"])
+def test_same_seed_same_rollout(make_env, task):
+    env = make_env(task)
+    runs = []
+    for _ in range(2):
+        obs = env.reset(7)
+        first = {k: v.copy() for k, v in obs.items()}
+        for a in _hold_actions(obs, 10):
+            last = env.step(a).obs
+        runs.append((first, last, env.get_state()))
+    for k in LOW_DIM_KEYS:
+        np.testing.assert_array_equal(runs[0][0][k], runs[1][0][k])
+        np.testing.assert_array_equal(runs[0][1][k], runs[1][1][k])
+    np.testing.assert_array_equal(runs[0][2], runs[1][2])
+
+
+def test_different_seeds_place_the_object_differently(make_env):
+    env = make_env("lift")
+    assert not np.allclose(env.reset(1)["object"][:3], env.reset(2)["object"][:3])
+
+
+def test_set_state_of_get_state_is_exact_and_refreshes_relative_obs(make_env):
+    env = make_env("can")
+    obs = env.reset(3)
+    state = env.get_state()
+    for a in _hold_actions(obs, 15):
+        env.step(a)
+    restored = env.set_state(state)
+    np.testing.assert_array_equal(env.get_state(), state)
+    # the eef-relative part of `object` must match the fresh reset, not the moved arm
+    np.testing.assert_allclose(restored["object"], obs["object"], atol=1e-9)
+
+
+def test_absolute_action_holds_the_pose(make_env):
+    env = make_env("lift")
+    obs = env.reset(0)
+    from scipy.spatial.transform import Rotation
+
+    hold = np.r_[obs["robot0_eef_pos"], Rotation.from_quat(obs["robot0_eef_quat_site"]).as_rotvec(), -1.0]
+    for _ in range(20):
+        out = env.step(hold)
+    assert np.linalg.norm(out.obs["robot0_eef_pos"] - obs["robot0_eef_pos"]) < 2e-3
+
+
+def test_bad_inputs_are_refused(make_env):
+    env = make_env("lift")
+    env.reset(0)
+    with pytest.raises(ValueError, match=r"shape \(7,\)"):
+        env.step(np.zeros(6))
+    with pytest.raises(ValueError, match="non-finite"):
+        env.step(np.r_[np.zeros(6), np.nan])
+    with pytest.raises(ValueError, match="state must have shape"):
+        env.set_state(np.zeros(3))
+    with pytest.raises(KeyError):
+        EnvConfig("stack")
+
+
+def test_episode_ends_at_the_task_limit(make_env):
+    env = make_env("lift")
+    obs = env.reset(0)
+    assert env.max_steps == 400
+    env._steps = env.max_steps - 1  # fast-forward the counter; the limit logic is what is tested
+    assert env.step(_hold_actions(obs, 1)[0]).done
+
+
+def test_env_args_are_json_in_robomimic_shape(make_env):
+    import json
+
+    args = make_env("square").env_args()
+    assert json.loads(json.dumps(args)) == args
+    assert args["env_name"] == "NutAssemblySquare" and args["type"] == 1
+    assert args["env_kwargs"]["controller_configs"]["body_parts"]["right"]["input_type"] == "absolute"
+
+
+def test_reset_does_not_depend_on_history_or_instance(make_env):
+    """Parallel collection relies on this: a seed gives one episode in any process."""
+    from sahorizon.envs.robosuite_env import RobosuiteEnv
+
+    used = make_env("lift")
+    obs = used.reset(2)
+    for a in _hold_actions(obs, 30):
+        used.step(a)
+    fresh = RobosuiteEnv(EnvConfig("lift"))
+    try:
+        np.testing.assert_array_equal(fresh.reset(4)["object"], used.reset(4)["object"])
+        np.testing.assert_array_equal(fresh.get_state(), used.get_state())
+    finally:
+        fresh.close()
