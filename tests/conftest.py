@@ -19,3 +19,13 @@ def make_env():
     yield get
     for env in cache.values():
         env.close()
+
+
+@pytest.fixture(scope="session")
+def lift_demos(tmp_path_factory):
+    """Three real scripted Lift demonstrations (seeds 0-2) in robomimic's layout."""
+    from sahorizon.experts.collect import CollectConfig, collect
+
+    path = tmp_path_factory.mktemp("demos") / "lift.hdf5"
+    collect(CollectConfig("lift", 3, path, seed=0, valid_fraction=0.34))
+    return path

@@ -126,3 +126,16 @@ def test_works_with_dataloader(known_file):
     batch = next(iter(torch.utils.data.DataLoader(ds, batch_size=8, shuffle=True)))
     assert batch["obs"]["robot0_eef_quat"].shape == (8, 2, 4)
     assert batch["action"].shape == (8, 16, 10)
+
+
+def test_vectorised_batch_matches_getitem(known_file):
+    ds = SequenceDataset(known_file[0], obs_horizon=3, pred_horizon=4, split=None)
+    idx = np.arange(len(ds))
+    batch = ds.batch(idx)
+    for i in idx:
+        item = ds[int(i)]
+        for k in item["obs"]:
+            assert torch.equal(batch["obs"][k][i], item["obs"][k])
+        assert torch.equal(batch["action"][i], item["action"])
+    with pytest.raises(IndexError):
+        ds.batch(np.array([len(ds)]))

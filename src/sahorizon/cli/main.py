@@ -5,6 +5,8 @@ from __future__ import annotations
 import typer
 
 from sahorizon.cli import collect as collect_cmd
+from sahorizon.cli import evaluate as evaluate_cmd
+from sahorizon.cli import train as train_cmd
 
 app = typer.Typer(
     name="sahorizon",
@@ -15,6 +17,8 @@ app = typer.Typer(
 )
 app.command("collect")(collect_cmd.collect)
 app.command("inspect")(collect_cmd.inspect)
+app.add_typer(train_cmd.app, name="train")
+app.command("eval")(evaluate_cmd.evaluate)
 
 if __name__ == "__main__":
     app()

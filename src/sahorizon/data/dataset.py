@@ -108,6 +108,23 @@ class SequenceDataset(Dataset):
             ACTION_KEY: torch.from_numpy(self._actions[ci]),
         }
 
+    def batch(self, indices: np.ndarray | torch.Tensor) -> dict[str, dict[str, torch.Tensor] | torch.Tensor]:
+        """Vectorised ``__getitem__`` over ``(B,)`` indices: ``{"obs": {key: (B, To, D)}, "action": (B, T_H, A)}``."""
+        idx = np.asarray(indices, dtype=np.int64)
+        if idx.ndim != 1 or (idx.size and (idx.min() < 0 or idx.max() >= len(self))):
+            raise IndexError(f"batch indices must be 1-D in [0, {len(self)}), got shape {idx.shape}")
+        ep = self._sample_episode[idx]
+        t = self._sample_step[idx]
+        length = self.episode_lengths[ep]
+        start = self._starts[ep]
+        # Same clamping as timeline.obs_indices / chunk_indices, for B windows at once.
+        oi = start[:, None] + np.clip(t[:, None] + np.arange(-self.obs_horizon + 1, 1)[None], 0, length[:, None] - 1)
+        ci = start[:, None] + np.clip(t[:, None] + np.arange(self.pred_horizon)[None], 0, length[:, None] - 1)
+        return {
+            "obs": {k: torch.from_numpy(v[oi]) for k, v in self._obs.items()},
+            ACTION_KEY: torch.from_numpy(self._actions[ci]),
+        }
+
     def frames(self) -> dict[str, np.ndarray]:
         """Every frame of the split, ``{key: (N, D)}`` for each obs key and ``"action"`` (copies)."""
         out = {k: v.copy() for k, v in self._obs.items()}

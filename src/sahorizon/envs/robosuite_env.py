@@ -11,11 +11,12 @@ from __future__ import annotations
 import copy
 import json
 import logging
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from sahorizon.envs.protocol import Obs, StepResult
 from sahorizon.envs.tasks import CONTROL_FREQ_HZ, TaskSpec, get_task
 
 
@@ -38,8 +39,6 @@ def _quiet_robosuite() -> None:
 _quiet_robosuite()
 import robosuite  # noqa: E402  (after the logging filter on purpose)
 from robosuite.controllers import load_composite_controller_config  # noqa: E402
-
-Obs = dict[str, np.ndarray]
 
 
 @dataclass(frozen=True)
@@ -79,15 +78,6 @@ def absolute_osc_controller_config() -> dict[str, Any]:
     cfg["body_parts"]["right"]["input_type"] = "absolute"
     cfg["body_parts"]["right"]["input_ref_frame"] = "world"
     return cfg
-
-
-@dataclass
-class StepResult:
-    obs: Obs
-    reward: float
-    done: bool
-    success: bool
-    info: dict[str, Any] = field(default_factory=dict)
 
 
 class RobosuiteEnv:

@@ -8,11 +8,13 @@ from sahorizon.experts.base import Expert, ExpertNoise
 from sahorizon.experts.can import CanExpert
 from sahorizon.experts.lift import LiftExpert
 from sahorizon.experts.square import SquareExpert
+from sahorizon.experts.tool_hang import ToolHangExpert
 
 EXPERTS: dict[str, type[Expert]] = {
     "lift": LiftExpert,
     "can": CanExpert,
     "square": SquareExpert,
+    "tool_hang": ToolHangExpert,  # best attempt: see README for its measured success
 }
 
 

@@ -1,0 +1,56 @@
+"""``sahorizon eval``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from tqdm import tqdm
+
+
+def evaluate(
+    checkpoint: Annotated[Path, typer.Option(help="Policy checkpoint folder (model.safetensors + config.json).")],
+    task: Annotated[str, typer.Option(help="Task: lift, can, square or tool_hang.")],
+    exec_horizon: Annotated[int, typer.Option(help="Fixed execution horizon T_a.")],
+    episodes: Annotated[int, typer.Option(help="Test episodes.")] = 50,
+    seed_start: Annotated[int, typer.Option(help="First test seed (demos use 0+, selection 200000+).")] = 100_000,
+    workers: Annotated[int, typer.Option(help="Parallel worker processes.")] = 1,
+    threads: Annotated[int, typer.Option(help="torch threads per worker.")] = 1,
+    sampler: Annotated[str | None, typer.Option(help="Override the checkpoint's sampler: ddim or ddpm.")] = None,
+    num_inference_steps: Annotated[int | None, typer.Option(help="Override DDIM steps.")] = None,
+    out: Annotated[Path | None, typer.Option(help="JSON-lines results (default: CHECKPOINT/../evals/"
+                                                  "<task>_ta<T_a>_<sampler>.jsonl); re-running resumes.")] = None,
+) -> None:
+    """Roll a policy out with a fixed horizon; one JSON line per episode, then a summary table."""
+    from sahorizon.evaluation.evaluate import EvalConfig
+    from sahorizon.evaluation.evaluate import evaluate as run_eval
+
+    try:
+        cfg = EvalConfig(checkpoint, task, exec_horizon, episodes, seed_start, workers, threads, sampler,
+                         num_inference_steps)
+    except (KeyError, ValueError) as err:
+        raise typer.BadParameter(str(err)) from None
+    if out is None:
+        out = checkpoint.resolve().parent / "evals" / f"{task}_ta{exec_horizon}_{sampler or 'default'}.jsonl"
+    bar = tqdm(total=episodes, desc=f"eval {task}", unit="ep")
+    wins = 0
+
+    def progress(row: dict) -> None:
+        nonlocal wins
+        wins += bool(row["success"])
+        bar.update(1)
+        bar.set_postfix(success=wins, refresh=False)
+
+    try:
+        summary, _ = run_eval(cfg, out, progress)
+    except (FileNotFoundError, ValueError) as err:
+        bar.close()
+        typer.echo(f"error: {err}", err=True)
+        raise typer.Exit(2) from None
+    bar.close()
+    s = summary
+    typer.echo(f"results: {out}")
+    typer.echo(f"{'episodes':>9} {'success':>8} {'95% CI':>13} {'length':>7} {'samplings':>9} {'T_a':>5} {'ms/chunk':>9} {'p95 ms':>7}")
+    typer.echo(f"{s.episodes:>9} {s.success_rate:>8.2f} {f'[{s.ci95[0]:.2f}, {s.ci95[1]:.2f}]':>13} {s.mean_length:>7.1f} "
+               f"{s.samplings_per_episode:>9.1f} {s.mean_exec_horizon:>5.1f} {s.sample_ms_mean:>9.1f} {s.sample_ms_p95:>7.1f}")

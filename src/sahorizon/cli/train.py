@@ -1,0 +1,69 @@
+"""``sahorizon train policy``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from tqdm import tqdm
+
+app = typer.Typer(help="Train models: the base policy (score networks and forecaster later).",
+                  no_args_is_help=True, add_completion=False)
+
+
+@app.command("policy")
+def policy(
+    data: Annotated[Path, typer.Option(help="Demonstrations (robomimic-layout HDF5).")],
+    out: Annotated[Path, typer.Option(help="Run folder: config, log, state, checkpoints, best/, final/.")],
+    seed: Annotated[int, typer.Option(help="Training seed (weights, batches, noise).")] = 0,
+    steps: Annotated[int | None, typer.Option(help="Gradient steps (default: task preset; lift 3000).")] = None,
+    batch_size: Annotated[int, typer.Option(help="Batch size.")] = 256,
+    lr: Annotated[float, typer.Option(help="Peak AdamW learning rate (warm-up, then cosine).")] = 1e-4,
+    warmup_steps: Annotated[int, typer.Option(help="Linear warm-up steps.")] = 200,
+    pred_horizon: Annotated[int | None, typer.Option(help="T_H (default: 32 lift/can, 64 square/tool_hang).")] = None,
+    down_dims: Annotated[str, typer.Option(help="UNet widths, comma-separated; 'paper' = 256,512,1024.")] = "64,128,256",
+    sampler: Annotated[str, typer.Option(help="Sampler stored with the checkpoint: ddim (16 steps) or ddpm (100).")] = "ddim",
+    eval_every: Annotated[int, typer.Option(help="Steps between selection rollouts (0: none; best = final).")] = 0,
+    eval_episodes: Annotated[int, typer.Option(help="Selection rollouts per evaluation (seeds 200000+).")] = 10,
+    eval_workers: Annotated[int, typer.Option(help="Processes for selection rollouts.")] = 1,
+    exec_horizon: Annotated[int | None, typer.Option(help="Fixed T_a in selection rollouts (default 16 / 32).")] = None,
+    keep_best: Annotated[int, typer.Option(help="Checkpoints kept by selection success.")] = 5,
+    save_every: Annotated[int, typer.Option(help="Steps between resumable-state saves.")] = 500,
+    threads: Annotated[int, typer.Option(help="torch threads.")] = 2,
+    resume: Annotated[bool, typer.Option("--resume", help="Continue the interrupted run in OUT exactly.")] = False,
+) -> None:
+    """Train a Diffusion Policy (1-D temporal UNet, DDPM training, EMA weights)."""
+    from sahorizon.training.policy import TrainConfig, train_policy
+
+    dims = (256, 512, 1024) if down_dims == "paper" else tuple(int(x) for x in down_dims.split(","))
+    try:
+        cfg = TrainConfig(data=str(data), out=str(out), seed=seed, steps=steps, batch_size=batch_size, lr=lr,
+                          warmup_steps=warmup_steps, pred_horizon=pred_horizon, down_dims=dims, sampler=sampler,
+                          eval_every=eval_every, eval_episodes=eval_episodes, eval_workers=eval_workers,
+                          exec_horizon=exec_horizon, keep_best=keep_best, save_every=save_every, threads=threads)
+    except ValueError as err:
+        raise typer.BadParameter(str(err)) from None
+    bar = tqdm(desc="train policy", unit="step")
+
+    def progress(step: int, total: int, loss: float) -> None:
+        if bar.total != total:
+            bar.total, bar.n = total, step - 1
+        bar.set_postfix(loss=f"{loss:.4f}", refresh=False)
+        bar.update(1)
+
+    try:
+        result = train_policy(cfg, resume=resume, progress=progress)
+    except KeyboardInterrupt:
+        bar.close()
+        typer.echo(f"\ninterrupted; state saved. Continue with the same command plus --resume", err=True)
+        raise typer.Exit(130) from None
+    except (FileExistsError, FileNotFoundError, ValueError) as err:
+        bar.close()
+        typer.echo(f"error: {err}", err=True)
+        raise typer.Exit(2) from None
+    bar.close()
+    typer.echo(f"{result.out}: {result.steps} steps in {result.seconds:.0f} s, final loss {result.final_loss:.4f}")
+    for row in result.best:
+        typer.echo(f"  step {row['step']}: selection success {row['success_rate']:.0%}")
+    typer.echo(f"best checkpoint: {result.out / 'best'}")

@@ -1,0 +1,1 @@
+"""Closed-loop evaluation: rollouts of policy + horizon rule in simulation, and their summaries."""

@@ -1,0 +1,201 @@
+"""Evaluate a policy checkpoint under a horizon rule over many seeded episodes, in parallel.
+
+Results are appended to a JSON-lines file, one line per finished episode, so an interrupted
+evaluation keeps what it finished and a re-run skips those seeds. Test seeds default to
+``100000 +``, disjoint from demonstration seeds (collection starts at 0) and from the
+checkpoint-selection seeds that training uses (``SELECTION_SEED_START``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import multiprocessing as mp
+from collections.abc import Callable, Iterator
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+TEST_SEED_START = 100_000
+SELECTION_SEED_START = 200_000
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    checkpoint: Path
+    task: str
+    exec_horizon: int
+    episodes: int = 50
+    seed_start: int = TEST_SEED_START
+    workers: int = 1
+    threads: int = 1  # torch threads per worker
+    sampler: str | None = None  # None: the checkpoint's own (e.g. "ddim")
+    num_inference_steps: int | None = None
+
+    def __post_init__(self) -> None:
+        from sahorizon.envs.tasks import get_task
+
+        get_task(self.task)
+        for name in ("exec_horizon", "episodes", "workers", "threads"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.seed_start < 0:
+            raise ValueError(f"seed_start must be non-negative, got {self.seed_start}")
+
+    @property
+    def seeds(self) -> range:
+        return range(self.seed_start, self.seed_start + self.episodes)
+
+    def identity(self) -> dict[str, Any]:
+        """What must match for two result lines to belong to the same evaluation."""
+        return {"checkpoint": str(Path(self.checkpoint).resolve()), "task": self.task,
+                "exec_horizon": self.exec_horizon, "sampler": self.sampler,
+                "num_inference_steps": self.num_inference_steps}
+
+
+@dataclass
+class EvalSummary:
+    episodes: int
+    successes: int
+    success_rate: float
+    ci95: tuple[float, float]
+    mean_length: float
+    samplings_per_episode: float
+    mean_exec_horizon: float
+    sample_ms_mean: float
+    sample_ms_p95: float
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """95 % Wilson score interval for a success rate (sane at 0 % and 100 %, unlike Wald)."""
+    if n == 0:
+        return (float("nan"), float("nan"))
+    p = successes / n
+    denom = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def summarize(results: list[dict[str, Any]]) -> EvalSummary:
+    n = len(results)
+    succ = sum(bool(r["success"]) for r in results)
+    sample_ms = [c["sample_seconds"] * 1e3 for r in results for c in r.get("chunks", [])]
+    horizons = [c["exec_horizon"] for r in results for c in r.get("chunks", [])]
+    return EvalSummary(
+        episodes=n,
+        successes=succ,
+        success_rate=succ / n if n else float("nan"),
+        ci95=wilson_interval(succ, n),
+        mean_length=float(np.mean([r["length"] for r in results])) if n else float("nan"),
+        samplings_per_episode=float(np.mean([r["num_samplings"] for r in results])) if n else float("nan"),
+        mean_exec_horizon=float(np.mean(horizons)) if horizons else float("nan"),
+        sample_ms_mean=float(np.mean(sample_ms)) if sample_ms else float("nan"),
+        sample_ms_p95=float(np.percentile(sample_ms, 95)) if sample_ms else float("nan"),
+    )
+
+
+def read_results(path: Path, identity: dict[str, Any] | None = None) -> list[dict[str, Any]]:
+    """Result lines of ``path``; lines of another evaluation (different identity) are refused."""
+    if not path.exists():
+        return []
+    out = []
+    for lineno, line in enumerate(path.read_text().splitlines(), 1):
+        if not line.strip():
+            continue
+        try:
+            row = json.loads(line)
+        except json.JSONDecodeError:
+            # A line cut off by an interrupt is dropped (and its seed re-run); say so if mid-file.
+            continue
+        if identity is not None and row.get("eval") != identity:
+            raise ValueError(f"{path}:{lineno}: holds results of another evaluation "
+                             f"({row.get('eval')}); use a new --out or delete it")
+        out.append(row)
+    return out
+
+
+class SamplerOverride:
+    """Evaluate a diffusion checkpoint with another sampler (one net: DDPM-100 and DDIM-16)."""
+
+    def __init__(self, policy: Any, sampler: str | None, num_inference_steps: int | None):
+        self.policy, self.sampler, self.num_inference_steps = policy, sampler, num_inference_steps
+        self.spec = policy.spec
+
+    def predict_chunk(self, obs: Any, generator: Any = None) -> Any:
+        return self.policy.predict_chunk(obs, generator=generator, sampler=self.sampler,
+                                         num_inference_steps=self.num_inference_steps)
+
+
+# ------------------------------------------------------------------ workers
+_state: dict[str, Any] = {}
+
+
+def _init_worker(cfg: EvalConfig) -> None:
+    import torch
+
+    from sahorizon.envs.robosuite_env import EnvConfig, RobosuiteEnv
+    from sahorizon.execution import FixedHorizon
+    from sahorizon.policies import load_policy
+
+    torch.set_num_threads(cfg.threads)
+    policy = load_policy(cfg.checkpoint)
+    if cfg.sampler is not None or cfg.num_inference_steps is not None:
+        policy = SamplerOverride(policy, cfg.sampler, cfg.num_inference_steps)
+    _state.update(cfg=cfg, env=RobosuiteEnv(EnvConfig(cfg.task)), policy=policy,
+                  rule=FixedHorizon(cfg.exec_horizon))
+
+
+def _run(seed: int) -> dict[str, Any]:
+    from sahorizon.evaluation.rollout import rollout
+
+    result = rollout(_state["env"], _state["policy"], _state["rule"], seed)
+    row = result.to_dict()
+    row["eval"] = _state["cfg"].identity()
+    return row
+
+
+def _results(cfg: EvalConfig, seeds: list[int]) -> Iterator[dict[str, Any]]:
+    if cfg.workers == 1 or len(seeds) <= 1:
+        _init_worker(cfg)
+        for s in seeds:
+            yield _run(s)
+        return
+    pool = mp.get_context("spawn").Pool(min(cfg.workers, len(seeds)), initializer=_init_worker, initargs=(cfg,))
+    try:
+        yield from pool.imap_unordered(_run, seeds)
+    finally:
+        pool.terminate()
+        pool.join()
+
+
+def _json_default(x: Any) -> Any:
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, np.generic):
+        return x.item()
+    raise TypeError(f"cannot write {type(x).__name__} to JSON")
+
+
+def evaluate(cfg: EvalConfig, out: Path, progress: Callable[[dict[str, Any]], None] | None = None
+             ) -> tuple[EvalSummary, list[dict[str, Any]]]:
+    """Run the missing seeds of ``cfg`` and append them to ``out``; returns the summary of all."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    done = read_results(out, cfg.identity())
+    done_seeds = {r["seed"] for r in done}
+    todo = [s for s in cfg.seeds if s not in done_seeds]
+    rows = [r for r in done if r["seed"] in set(cfg.seeds)]
+    with out.open("a") as fh:
+        for row in _results(cfg, todo) if todo else iter(()):
+            fh.write(json.dumps(row, default=_json_default) + "\n")
+            fh.flush()
+            rows.append(row)
+            if progress:
+                progress(row)
+    rows.sort(key=lambda r: r["seed"])
+    return summarize(rows), rows

@@ -1,0 +1,64 @@
+"""One closed-loop episode of a chunking policy under a horizon rule."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+
+from sahorizon.envs.protocol import Env
+from sahorizon.execution import ChunkExecutor, ChunkRecord, HorizonRule
+from sahorizon.policies.base import ChunkPolicy
+
+
+@dataclass
+class EpisodeResult:
+    seed: int
+    success: bool
+    length: int  # control steps taken
+    num_samplings: int  # chunks sampled
+    mean_exec_horizon: float  # mean T_a over the episode's chunks
+    mean_sample_seconds: float
+    chunks: list[ChunkRecord] = field(default_factory=list)
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self, with_chunks: bool = True) -> dict[str, Any]:
+        out = asdict(self)
+        if not with_chunks:
+            out.pop("chunks")
+        return out
+
+
+def episode_generator(seed: int) -> torch.Generator:
+    """The sampling generator of the episode with env seed ``seed`` (reproducible per episode)."""
+    return torch.Generator().manual_seed(int(seed) * 7919 + 17)
+
+
+def rollout(env: Env, policy: ChunkPolicy, rule: HorizonRule, seed: int,
+            max_steps: int | None = None) -> EpisodeResult:
+    """Run ``reset(seed)`` to success or the step limit; sampling is seeded from ``seed`` too."""
+    limit = env.max_steps if max_steps is None else min(max_steps, env.max_steps)
+    executor = ChunkExecutor(policy, rule, episode_generator(seed))
+    obs = env.reset(seed)
+    success, steps = False, 0
+    while steps < limit:
+        result = env.step(executor.act(obs))
+        steps += 1
+        obs = result.obs
+        if result.success:
+            success = True
+            break
+        if result.done:
+            break
+    records = executor.records
+    return EpisodeResult(
+        seed=seed,
+        success=success,
+        length=steps,
+        num_samplings=len(records),
+        mean_exec_horizon=float(np.mean([r.exec_horizon for r in records])) if records else 0.0,
+        mean_sample_seconds=float(np.mean([r.sample_seconds for r in records])) if records else 0.0,
+        chunks=records,
+    )

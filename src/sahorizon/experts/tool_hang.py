@@ -1,0 +1,288 @@
+"""ToolHang: stand the hook frame up in the stand's mount, then hang the wrench on its hook.
+
+Geometry that shapes the plan (robosuite 1.5, ``environments/manipulation/tool_hang.py``):
+
+* The frame lies flat; its vertical rod (with the grip and the cone tip) must go tip-down into a
+  1.0 cm square hole (the rod is 0.75 cm square) almost to the bottom of the 15 cm mount.
+* The wrench's hole (about 2.1 cm across) must be threaded over the end of the frame's horizontal
+  bar, past a 1.2 cm nub on top of the bar's end, and left hanging there without the gripper.
+* The hook is assembled pointing +x (away from the robot; ``hook_yaw``). With the frame grasped top-down on its
+  grip, that puts the hand horizontal, pointing -y, during insertion (a comfortable Panda pose).
+* The wrench is grasped with the approach tilted (``tool_tilt``) along its handle, so that while it
+  hangs the hand points back-and-down rather than straight back at the robot.
+
+Status (measured): the frame phase assembles the frame on seeds 0..29 (hook +x; re-measured
+10/10 on seeds 0..9 after the last change); the wrench
+phase does not hang it yet (0/10 full successes on seeds 0..9 with the settings here: the ring
+stalls short of the bar's end and the wrench drops onto the table after release).
+
+Findings so far (seed 0 unless noted; all in ``hook_yaw`` / ``tool_tilt`` / ``tool_grasp_shift``):
+
+* Hook +x, 30 degree tilt (the defaults): grasp is clear of the frame, but the hang pose is at the
+  edge of reach (joints 2 and 4 near their limits); the ring stalls about 1.5 cm outside the end.
+  At 45-65 degrees the forearm knocks the frame round in the mount while grasping the wrench.
+* Hook -x (``hook_yaw = pi``): the frame phase works unchanged (seeds 0..2, hand pointing +y at
+  insertion). The hang pose is unreachable at 30-50 degrees of tilt (joint 6 at its upper limit,
+  the hand too close to the base) but is reached within 5 mm at 65 degrees. There, though,
+  ``robot0_link5`` touches the frame's grip while grasping the wrench (the frame turns about 20
+  degrees) and at 65 degrees the hand touches the hook's nub while threading. Shifting the grasp
+  3 cm towards the far hole does not clear link 5.
+* Hook +y: the frame phase fails with the top-down frame grasp (the wrist runs into joint 5's
+  limit whichever way round the fingers close). Hook -y needs a tilted frame grasp (untested).
+* Re-placing the wrench turned before the grasp (simulated only, by turning it at reset, hook +x,
+  50-65 degree tilt): turned +116 degrees (ring end towards the robot) the tilted grasp is out of
+  reach (joint 6 at its upper limit near the table); turned -90 degrees (ring end towards +x)
+  likewise (hand pointing back at the robot, joint 2 near its limit).
+* In every case the wrist must stay on the side of the ring away from the frame: the hand leans
+  towards the ring end (``tool_hole1``) in the grasp, and after the natural pitch to hanging it
+  ends up on the side where the far hole pointed on the table, so the table orientation of the
+  wrench (ring end towards +y) favours a hook pointing about -y.
+
+The tool phase first returns the hand to a top-down pose over the wrench: without it, after a
+hook -x insertion the arm stays wrist-flipped and the tilted grasp is not reached.
+
+Each precise step reads the true state, computes the object's pose in the gripper frame
+(``T_obj_in_grip``) and commands ``T_grip = T_obj_goal @ inv(T_obj_in_grip)``; before each
+insertion the expert settles and corrects the command by the measured error of the object's key
+point (an operator watching the tip line up with the hole), since the OSC tracks with a small
+steady-state offset under load.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from sahorizon.envs.robosuite_env import RobosuiteEnv
+from sahorizon.experts.base import GRIPPER_CLOSED, GRIPPER_OPEN, Expert, Pose, body_pose, top_down
+
+UP = np.array([0.0, 0.0, 1.0])
+
+
+def _frame_rot(z_axis: np.ndarray, x_axis: np.ndarray) -> Rotation:
+    """Rotation whose columns are ``x``, ``z × x``, ``z`` (``z`` normalised, ``x`` made orthogonal)."""
+    z = np.asarray(z_axis, float) / np.linalg.norm(z_axis)
+    x = np.asarray(x_axis, float) - np.dot(x_axis, z) * z
+    x /= np.linalg.norm(x)
+    return Rotation.from_matrix(np.stack([x, np.cross(z, x), z], axis=1))
+
+
+def _site(env: RobosuiteEnv, name: str) -> np.ndarray:
+    sim = env.raw.sim
+    return np.array(sim.data.site_xpos[sim.model.site_name2id(name)])
+
+
+def _grip_pose(env: RobosuiteEnv) -> tuple[np.ndarray, Rotation]:
+    """True pose of the gripper site, the frame the absolute OSC tracks."""
+    sim = env.raw.sim
+    sid = sim.model.site_name2id("gripper0_right_grip_site")
+    return np.array(sim.data.site_xpos[sid]), Rotation.from_matrix(sim.data.site_xmat[sid].reshape(3, 3))
+
+
+def _in_grip(env: RobosuiteEnv, pos: np.ndarray, rot: Rotation) -> tuple[np.ndarray, Rotation]:
+    """A world pose expressed in the gripper-site frame."""
+    g_pos, g_rot = _grip_pose(env)
+    return g_rot.inv().apply(pos - g_pos), g_rot.inv() * rot
+
+
+def _grip_for(obj_pos: np.ndarray, obj_rot: Rotation, rel: tuple[np.ndarray, Rotation]) -> Pose:
+    """Gripper pose that puts an object held at ``rel`` (its pose in the grip) at the given pose."""
+    rel_pos, rel_rot = rel
+    g_rot = obj_rot * rel_rot.inv()
+    return Pose(obj_pos - g_rot.apply(rel_pos), g_rot)
+
+
+class ToolHangExpert(Expert):
+    task = "tool_hang"
+    # frame
+    frame_grip_local = np.array([0.04375, 0.0, 0.05625])  # grip centre in the frame body
+    hook_yaw = 0.0  # world direction the assembled hook's bar points
+    frame_lift_height = 1.06  # world z of the gripper after picking the frame up
+    insert_clearance = 0.025  # tip above the mount's rim before going in
+    insert_depth = 0.006  # tip height above the stand's base plate at the end of the insertion
+    insert_speed = (0.03, 0.045)  # m/s, slow: 1.25 mm of play in a 15 cm deep hole
+    # tool
+    tool_tilt = np.radians(30)  # grasp approach tilted from vertical along the handle
+    tool_grasp_shift = 0.0  # grasp point along the handle from the grip's centre, towards the small end
+    ring_raise = 0.006  # ring centre above the bar's centre line while threading (clears the nub)
+    thread_out = 0.03  # ring centre before the bar's end when lined up
+    thread_in = (0.03, 0.045)  # how far past the bar's end the ring is pushed
+    corrections = 3
+
+    # ------------------------------------------------------------------ helpers
+    def _settle_and_correct(self, env: RobosuiteEnv, rng: np.random.Generator, key, target_pos: np.ndarray,
+                            target_rot: Rotation | None, obj_rot, gripper: float) -> Iterator[list[np.ndarray]]:
+        """Hold, measure the key point's error, shift the command by it; a few times."""
+        for _ in range(self.corrections):
+            yield self.grip(gripper, steps=int(rng.integers(6, 10)))
+            err = target_pos - key()
+            pos = self.target.pos + err
+            rot = self.target.rot
+            if target_rot is not None:
+                rot = (target_rot * obj_rot().inv()) * rot
+            yield self.move(Pose(pos, rot), gripper, "contact", speed=0.05)
+
+    # ------------------------------------------------------------------ phases
+    def phases(self, env: RobosuiteEnv, rng: np.random.Generator) -> Iterator[list[np.ndarray]]:
+        yield from self._frame_phases(env, rng)
+        yield from self._tool_phases(env, rng)
+
+    def _frame_phases(self, env: RobosuiteEnv, rng: np.random.Generator) -> Iterator[list[np.ndarray]]:
+        n = self.noise
+        f_pos, f_rot = body_pose(env, "frame_root")
+        yaw = self._frame_yaw(f_rot) + rng.normal(0.0, 0.5 * n.grasp_yaw_std)
+        grasp = f_pos + f_rot.apply(self.frame_grip_local)
+        above = Pose(np.r_[grasp[:2], grasp[2] + 0.10 + rng.uniform(-0.02, 0.03)], top_down(yaw))
+        yield self.move(above, GRIPPER_OPEN, "transit")
+
+        # Now that the frame has settled on the table, plan the grasp from where it lies.
+        f_pos, f_rot = body_pose(env, "frame_root")
+        yaw = self._frame_yaw(f_rot) + rng.normal(0.0, 0.5 * n.grasp_yaw_std)
+        along = f_rot.apply([0.0, 0.0, 1.0]) * rng.normal(0.0, n.grasp_offset_std)
+        grasp = f_pos + f_rot.apply(self.frame_grip_local) + along + self.motion.contact_offset()
+        grasp[2] += 0.004
+        rot = top_down(yaw)
+        yield self.move(Pose(grasp + [0, 0, 0.04], rot), GRIPPER_OPEN, "contact")
+        yield self.move(Pose(grasp, rot), GRIPPER_OPEN, "contact")
+        yield self.grip(GRIPPER_CLOSED, steps=int(rng.integers(8, 12)))
+        lift = Pose(np.r_[grasp[:2] + rng.normal(0, 0.01, 2), self.frame_lift_height + rng.uniform(-0.02, 0.02)],
+                    rot)
+        yield self.move(lift, GRIPPER_CLOSED, "transit", via=False)
+
+        # Frame in hand: stand it up over the mount (hook pointing +x, tip down).
+        hole = self._hole_center(env)
+        hook = np.array([np.cos(self.hook_yaw), np.sin(self.hook_yaw), 0.0])
+        goal_rot = _frame_rot(UP, -hook)  # frame z up, frame x = -hook direction
+        rim = hole[2]
+        rel = self._frame_rel(env)
+        tip_local = self._frame_tip_local(env)
+        over = np.r_[hole[:2], rim + self.insert_clearance + 0.05 + rng.uniform(0.0, 0.03)]
+        yield self.move(self._frame_goal(over, goal_rot, rel, tip_local), GRIPPER_CLOSED, "transit")
+        pre = np.r_[hole[:2], rim + self.insert_clearance]
+        yield self.move(self._frame_goal(pre, goal_rot, rel, tip_local), GRIPPER_CLOSED, "contact")
+        yield from self._settle_and_correct(
+            env, rng, lambda: _site(env, "frame_tip_site"), pre, goal_rot,
+            lambda: body_pose(env, "frame_root")[1], GRIPPER_CLOSED)
+
+        # Straight down into the mount.
+        base_top = self._base_top(env)
+        depth = base_top + self.insert_depth - _site(env, "frame_tip_site")[2]
+        down = Pose(self.target.pos + [0.0, 0.0, depth], self.target.rot)
+        yield self.move(down, GRIPPER_CLOSED, "contact", speed=rng.uniform(*self.insert_speed))
+        yield self.grip(GRIPPER_OPEN, steps=int(rng.integers(8, 12)))
+        # Back the hand off the grip along its approach axis, then up and away.
+        approach = self.target.rot.apply([0.0, 0.0, 1.0])
+        back = Pose(self.target.pos - approach * rng.uniform(0.07, 0.09), self.target.rot)
+        yield self.move(back, GRIPPER_OPEN, "contact", speed=0.15)
+        clear = Pose(back.pos + np.r_[rng.normal(0.0, 0.015, 2), 0.16 + rng.uniform(0.0, 0.04)], back.rot)
+        yield self.move(clear, GRIPPER_OPEN, "transit", via=False)
+
+    def _tool_phases(self, env: RobosuiteEnv, rng: np.random.Generator) -> Iterator[list[np.ndarray]]:
+        g_pos, rot = self._tool_grasp(env, rng)
+        approach = rot.apply([0.0, 0.0, 1.0])
+        # Up and over the wrench with the hand pointing down again (lets the arm fold back
+        # into its usual posture), then tilt into the approach.
+        fingers = rot.apply([1.0, 0.0, 0.0])
+        neutral = Pose(np.r_[g_pos[:2] + rng.normal(0.0, 0.01, 2), 1.15 + rng.uniform(0.0, 0.04)],
+                       top_down(float(np.arctan2(fingers[1], fingers[0]))))
+        yield self.move(neutral, GRIPPER_OPEN, "transit", via=False)
+        high = g_pos - approach * 0.10
+        high[2] = 1.12 + rng.uniform(0.0, 0.04)
+        yield self.move(Pose(high, rot), GRIPPER_OPEN, "transit", via=False)
+        yield self.move(Pose(g_pos - approach * (0.10 + rng.uniform(-0.01, 0.03)), rot), GRIPPER_OPEN, "transit")
+        g_pos, rot = self._tool_grasp(env, rng)
+        approach = rot.apply([0.0, 0.0, 1.0])
+        g_pos = g_pos + self.motion.contact_offset()
+        yield self.move(Pose(g_pos - approach * 0.04, rot), GRIPPER_OPEN, "contact")
+        yield self.move(Pose(g_pos, rot), GRIPPER_OPEN, "contact")
+        yield self.grip(GRIPPER_CLOSED, steps=int(rng.integers(8, 12)))
+        lift = Pose(g_pos + np.r_[rng.normal(0, 0.01, 2), 0.12 + rng.uniform(-0.01, 0.02)], rot)
+        yield self.move(lift, GRIPPER_CLOSED, "transit", via=False)
+
+        # Line the wrench's hole up with the hook's bar, just off its end.
+        hang, inter = _site(env, "frame_hang_site"), _site(env, "frame_intersection_site")
+        inward = (inter - hang) / np.linalg.norm(inter - hang)
+        bar_up = body_pose(env, "frame_root")[1].apply([0.0, 0.0, 1.0])
+        bar_up = bar_up - np.dot(bar_up, inward) * inward
+        bar_up /= np.linalg.norm(bar_up)
+        # wrench x (handle, towards the far end) hangs down; its hole axis runs along the bar, outwards
+        goal_rot = _frame_rot(-inward, -bar_up)
+        rel = self._tool_rel(env)
+        ring0 = hang + bar_up * self.ring_raise
+        far = ring0 - inward * (self.thread_out + 0.05 + rng.uniform(0.0, 0.03)) + bar_up * rng.uniform(0.01, 0.03)
+        yield self.move(self._tool_goal(far, goal_rot, rel), GRIPPER_CLOSED, "transit")
+        pre = ring0 - inward * self.thread_out
+        yield self.move(self._tool_goal(pre, goal_rot, rel), GRIPPER_CLOSED, "contact")
+        yield from self._settle_and_correct(
+            env, rng, lambda: _site(env, "tool_hole1_center"), pre, goal_rot,
+            lambda: body_pose(env, "tool_root")[1], GRIPPER_CLOSED)
+        # Thread it on, let it down onto the bar, let go.
+        push = inward * (self.thread_out + rng.uniform(*self.thread_in))
+        yield self.move(Pose(self.target.pos + push, self.target.rot), GRIPPER_CLOSED, "contact",
+                        speed=rng.uniform(0.03, 0.045))
+        yield self.move(Pose(self.target.pos - bar_up * 0.008, self.target.rot), GRIPPER_CLOSED, "contact",
+                        speed=0.03)
+        yield self.grip(GRIPPER_OPEN, steps=int(rng.integers(8, 12)))
+        approach = self.target.rot.apply([0.0, 0.0, 1.0])
+        back = Pose(self.target.pos - approach * rng.uniform(0.06, 0.08), self.target.rot)
+        yield self.move(back, GRIPPER_OPEN, "contact", speed=0.12)
+        yield self.move(Pose(back.pos + [rng.normal(0, 0.02), rng.normal(0, 0.02), 0.06], back.rot),
+                        GRIPPER_OPEN, "transit", via=False)
+        yield self.grip(GRIPPER_OPEN, steps=30)
+
+    # ------------------------------------------------------------------ geometry
+    @staticmethod
+    def _frame_yaw(f_rot: Rotation) -> float:
+        # Fingers close across the grip, along the frame's x axis, which lies flat on the table;
+        # pick the sign that later leaves the wrist well inside its range (hand pointing -y).
+        x_axis = f_rot.apply([1.0, 0.0, 0.0])
+        return float(np.arctan2(x_axis[1], x_axis[0]))
+
+    @staticmethod
+    def _hole_center(env: RobosuiteEnv) -> np.ndarray:
+        """Centre of the mount's opening, at the rim."""
+        sim = env.raw.sim
+        walls = [np.array(sim.data.geom_xpos[sim.model.geom_name2id(f"stand_wall{i}")]) for i in range(4)]
+        center = np.mean(walls, axis=0)
+        center[2] = _site(env, "stand_mount_site")[2]
+        return center
+
+    @staticmethod
+    def _base_top(env: RobosuiteEnv) -> float:
+        sim = env.raw.sim
+        gid = sim.model.geom_name2id("stand_base")
+        return float(sim.data.geom_xpos[gid][2] + sim.model.geom_size[gid][2])
+
+    @staticmethod
+    def _frame_rel(env: RobosuiteEnv) -> tuple[np.ndarray, Rotation]:
+        return _in_grip(env, *body_pose(env, "frame_root"))
+
+    @staticmethod
+    def _frame_tip_local(env: RobosuiteEnv) -> np.ndarray:
+        f_pos, f_rot = body_pose(env, "frame_root")
+        return f_rot.inv().apply(_site(env, "frame_tip_site") - f_pos)
+
+    @staticmethod
+    def _frame_goal(tip: np.ndarray, rot: Rotation, rel, tip_local: np.ndarray) -> Pose:
+        return _grip_for(tip - rot.apply(tip_local), rot, rel)
+
+    def _tool_grasp(self, env: RobosuiteEnv, rng: np.random.Generator) -> tuple[np.ndarray, Rotation]:
+        """Grasp on the wrench's grip, fingers across the handle, approach tilted along it."""
+        _, t_rot = body_pose(env, "tool_root")
+        g_pos, _ = body_pose(env, "tool_grip_main")
+        x, y, z = (t_rot.apply(e) for e in np.eye(3))
+        tilt = self.tool_tilt + rng.normal(0.0, 0.03)
+        approach = -np.cos(tilt) * z + np.sin(tilt) * x
+        along = x * (self.tool_grasp_shift + rng.normal(0.0, self.noise.grasp_offset_std))
+        return g_pos + along + np.array([0.0, 0.0, 0.004]), _frame_rot(approach, -y)
+
+    @staticmethod
+    def _tool_rel(env: RobosuiteEnv) -> tuple[np.ndarray, Rotation]:
+        _, t_rot = body_pose(env, "tool_root")
+        return _in_grip(env, _site(env, "tool_hole1_center"), t_rot)
+
+    @staticmethod
+    def _tool_goal(ring: np.ndarray, rot: Rotation, rel) -> Pose:
+        return _grip_for(ring, rot, rel)

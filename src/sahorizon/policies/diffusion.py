@@ -1,0 +1,323 @@
+"""Diffusion Policy (Chi et al. 2023) with the CNN backbone, over low-dimensional observations.
+
+Training (DP eq. 5): ``L = MSE(ε, ε_θ(√ᾱ_k A^0 + √(1-ᾱ_k) ε, k, O))`` on normalised actions,
+``k ~ U{0..K-1}``, ``K = num_train_timesteps``. Sampling (DP eq. 4) starts from Gaussian noise
+and denoises with diffusers' DDPM (all ``K`` steps) or DDIM (``num_inference_steps``, η = 0).
+
+Why a fresh scheduler per call: ``set_timesteps`` mutates the scheduler, so a shared one would
+let two concurrent ``predict_chunk`` calls (the policy server) corrupt each other's loop; all
+sampling state is local to the call (DESIGN.md, "Samplers").
+
+Actions are learned as ``[pos(3), rot6d(6), gripper(1)]`` by default (``rot6d=True``,
+rotation.py) and converted back to robosuite's 7-D axis-angle actions at the end of
+``predict_chunk``; the batch actions given to ``compute_loss`` must already be in the learned
+representation (``SequenceDataset(rot6d=...)`` with the same flag).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any, ClassVar, Literal
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from diffusers import DDIMScheduler, DDPMScheduler
+from einops import rearrange
+from torch import nn
+
+from sahorizon.data.normalizer import MinMaxNormalizer
+from sahorizon.data.rotation import actions_from_rot6d
+from sahorizon.policies._config import check_fields, did_you_mean
+from sahorizon.policies.base import ENV_ACTION_DIM, ObsDims, PolicySpec, freeze_obs_dims
+from sahorizon.policies.unet import ConditionalUnet1D, UNetConfig
+
+ACTION_KEY = "action"  # the normaliser field of the actions, as in data/dataset.py
+ROT6D_ACTION_DIM = 10  # [pos(3), rot6d(6), gripper(1)]
+
+Sampler = Literal["ddim", "ddpm"]
+SAMPLERS: tuple[str, ...] = ("ddim", "ddpm")
+BETA_SCHEDULES: tuple[str, ...] = ("linear", "scaled_linear", "squaredcos_cap_v2")
+PREDICTION_TYPES: tuple[str, ...] = ("epsilon", "sample")
+
+
+@dataclass(frozen=True)
+class DiffusionPolicyConfig:
+    """Diffusion Policy hyper-parameters (defaults: DP's low-dim CNN setup, our T_H = 32).
+
+    ``num_inference_steps`` is the number of DDIM steps; DDPM always runs all
+    ``num_train_timesteps`` (see ``inference_steps``). ``obs_dims`` accepts a mapping or
+    ``(key, dim)`` pairs and is stored as pairs in ``obs_keys`` order.
+    """
+
+    obs_keys: tuple[str, ...]
+    obs_dims: ObsDims
+    obs_horizon: int = 2
+    pred_horizon: int = 32
+    unet: UNetConfig = UNetConfig()
+    num_train_timesteps: int = 100
+    beta_schedule: str = "squaredcos_cap_v2"
+    prediction_type: str = "epsilon"
+    clip_sample: bool = True
+    sampler: Sampler = "ddim"
+    num_inference_steps: int = 16
+    rot6d: bool = True
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "obs_keys", tuple(self.obs_keys))
+        object.__setattr__(self, "obs_dims", freeze_obs_dims(self.obs_keys, self.obs_dims))
+        for name in ("obs_horizon", "pred_horizon", "num_train_timesteps", "num_inference_steps"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"DiffusionPolicyConfig.{name} must be a positive int, got {value!r}")
+        if not isinstance(self.unet, UNetConfig):
+            raise TypeError(f"DiffusionPolicyConfig.unet must be a UNetConfig, got {type(self.unet).__name__}")
+        self.unet.check_horizon(self.pred_horizon)
+        _check_choice("beta_schedule", self.beta_schedule, BETA_SCHEDULES)
+        _check_choice("prediction_type", self.prediction_type, PREDICTION_TYPES)
+        _check_choice("sampler", self.sampler, SAMPLERS)
+        for name in ("clip_sample", "rot6d"):
+            if not isinstance(getattr(self, name), bool):
+                raise TypeError(f"DiffusionPolicyConfig.{name} must be a bool, got {getattr(self, name)!r}")
+        if self.num_inference_steps > self.num_train_timesteps:
+            raise ValueError(
+                f"num_inference_steps={self.num_inference_steps} exceeds num_train_timesteps={self.num_train_timesteps}"
+            )
+
+    # ------------------------------------------------------------------ derived
+
+    @property
+    def action_dim(self) -> int:
+        """Width of the actions the network learns: 10 with rot6d, else the env's 7."""
+        return ROT6D_ACTION_DIM if self.rot6d else ENV_ACTION_DIM
+
+    @property
+    def obs_feature_dim(self) -> int:
+        """Per-frame observation width (all keys concatenated)."""
+        return sum(d for _, d in self.obs_dims)
+
+    @property
+    def global_cond_dim(self) -> int:
+        """Flattened history ``To * D`` fed to the UNet as its global condition."""
+        return self.obs_horizon * self.obs_feature_dim
+
+    @property
+    def inference_steps(self) -> int:
+        """Denoising steps of the configured sampler (DDPM: all training steps)."""
+        return self.resolve_sampler()[1]
+
+    @property
+    def spec(self) -> PolicySpec:
+        return PolicySpec(self.obs_keys, self.obs_dims, self.obs_horizon, self.pred_horizon, ENV_ACTION_DIM)
+
+    def resolve_sampler(self, sampler: str | None = None, num_inference_steps: int | None = None) -> tuple[str, int]:
+        """``(sampler, steps)`` for a call, filling ``None`` from the config and validating overrides."""
+        sampler = self.sampler if sampler is None else sampler
+        _check_choice("sampler", sampler, SAMPLERS)
+        if sampler == "ddpm":
+            if num_inference_steps is not None and num_inference_steps != self.num_train_timesteps:
+                raise ValueError(
+                    f"DDPM always runs all num_train_timesteps={self.num_train_timesteps} steps; "
+                    f"got num_inference_steps={num_inference_steps} (use sampler='ddim' for fewer steps)"
+                )
+            return sampler, self.num_train_timesteps
+        steps = self.num_inference_steps if num_inference_steps is None else num_inference_steps
+        if isinstance(steps, bool) or not isinstance(steps, int) or not 1 <= steps <= self.num_train_timesteps:
+            raise ValueError(f"DDIM num_inference_steps must be an int in [1, {self.num_train_timesteps}], got {steps!r}")
+        return sampler, steps
+
+    # ------------------------------------------------------------------ JSON
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able dict; ``from_dict(to_dict())`` round-trips."""
+        return {
+            "obs_keys": list(self.obs_keys),
+            "obs_dims": dict(self.obs_dims),
+            "obs_horizon": self.obs_horizon,
+            "pred_horizon": self.pred_horizon,
+            "unet": self.unet.to_dict(),
+            "num_train_timesteps": self.num_train_timesteps,
+            "beta_schedule": self.beta_schedule,
+            "prediction_type": self.prediction_type,
+            "clip_sample": self.clip_sample,
+            "sampler": self.sampler,
+            "num_inference_steps": self.num_inference_steps,
+            "rot6d": self.rot6d,
+        }
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> DiffusionPolicyConfig:
+        check_fields(cls, data)
+        kwargs = dict(data)
+        if "unet" in kwargs:
+            kwargs["unet"] = UNetConfig.from_dict(kwargs["unet"])
+        return cls(**kwargs)
+
+
+class DiffusionPolicy(nn.Module):
+    """A ``ChunkPolicy``: the UNet ``ε_θ`` plus the normaliser its inputs and outputs went through.
+
+    ``predict_chunk`` does not switch train/eval mode (that would mutate shared module state
+    under concurrent calls); the network has no dropout or batch norm, so its output does not
+    depend on the mode. ``load_policy`` returns policies in eval mode.
+    """
+
+    name: ClassVar[str] = "diffusion"
+    config_class: ClassVar[type] = DiffusionPolicyConfig
+
+    def __init__(self, config: DiffusionPolicyConfig, normalizer: MinMaxNormalizer) -> None:
+        super().__init__()
+        self.config = config
+        self.normalizer = _check_normalizer(config, normalizer)
+        self.net = ConditionalUnet1D(config.action_dim, config.global_cond_dim, config.unet)
+        # Used for add_noise only, which reads the fixed ᾱ table; sampling makes its own.
+        self._train_scheduler = self._make_scheduler("ddpm")
+
+    @property
+    def spec(self) -> PolicySpec:
+        return self.config.spec
+
+    @property
+    def num_parameters(self) -> int:
+        return sum(p.numel() for p in self.parameters())
+
+    # ------------------------------------------------------------------ training
+
+    def compute_loss(
+        self,
+        batch: Mapping[str, Any],
+        generator: torch.Generator | None = None,
+    ) -> torch.Tensor:
+        """DP eq. 5 on ``{"obs": {key: (B, To, D)}, "action": (B, T_H, A)}`` raw values -> scalar MSE.
+
+        ``A`` is the learned width (10 with rot6d). ``generator`` seeds the noise and the steps.
+        """
+        cond = self._encode_obs(batch["obs"])  # (B, To * D)
+        actions = self._as_tensor(batch[ACTION_KEY], ACTION_KEY)
+        expected = (cond.shape[0], self.config.pred_horizon, self.config.action_dim)
+        if tuple(actions.shape) != expected:
+            hint = " (rot6d=True expects [pos, rot6d, gripper] actions)" if self.config.rot6d else ""
+            raise ValueError(f"batch action must have shape {expected}{hint}, got {tuple(actions.shape)}")
+        x0 = self.normalizer.normalize(ACTION_KEY, actions)  # (B, T_H, A) in [-1, 1]
+        noise = _randn(x0.shape, generator, x0.device, x0.dtype)
+        gen_device = generator.device if generator is not None else x0.device
+        steps = torch.randint(
+            0, self.config.num_train_timesteps, (x0.shape[0],), generator=generator, device=gen_device
+        ).to(x0.device)
+        noisy = self._train_scheduler.add_noise(x0, noise, steps)
+        pred = self.net(noisy, steps, cond)
+        target = noise if self.config.prediction_type == "epsilon" else x0
+        return F.mse_loss(pred, target)
+
+    # ------------------------------------------------------------------ inference
+
+    def predict_chunk(
+        self,
+        obs: Mapping[str, np.ndarray | torch.Tensor],
+        generator: torch.Generator | None = None,
+        *,
+        sampler: str | None = None,
+        num_inference_steps: int | None = None,
+    ) -> torch.Tensor:
+        """``{key: (B, To, D)}`` raw observations -> ``(B, T_H, 7)`` env actions, float32.
+
+        ``sampler`` / ``num_inference_steps`` override the config for this call, so one trained
+        network can be evaluated with DDPM-100 and DDIM-16. ``generator`` seeds the initial
+        noise and DDPM's per-step noise: equal seeds give equal chunks.
+        """
+        sampler, steps = self.config.resolve_sampler(sampler, num_inference_steps)
+        with torch.no_grad():
+            cond = self._encode_obs(obs)  # (B, To * D)
+            scheduler = self._make_scheduler(sampler)
+            scheduler.set_timesteps(steps, device=cond.device)
+            shape = (cond.shape[0], self.config.pred_horizon, self.config.action_dim)
+            x = _randn(shape, generator, cond.device, cond.dtype)  # (B, T_H, A), A^K ~ N(0, I)
+            for k in scheduler.timesteps:
+                model_output = self.net(x, k, cond)
+                x = scheduler.step(model_output, k, x, generator=generator).prev_sample
+            actions = self.normalizer.unnormalize(ACTION_KEY, x)  # (B, T_H, A) physical
+            return self._to_env_actions(actions)
+
+    # ------------------------------------------------------------------ helpers
+
+    def _make_scheduler(self, sampler: str) -> DDPMScheduler | DDIMScheduler:
+        c = self.config
+        common = dict(
+            num_train_timesteps=c.num_train_timesteps,
+            beta_schedule=c.beta_schedule,
+            clip_sample=c.clip_sample,
+            prediction_type=c.prediction_type,
+        )
+        if sampler == "ddpm":
+            return DDPMScheduler(variance_type="fixed_small", **common)
+        # As in DP: the last step lands on ᾱ = 1 (a clean sample), no timestep offset.
+        return DDIMScheduler(set_alpha_to_one=True, steps_offset=0, **common)
+
+    def _as_tensor(self, x: np.ndarray | torch.Tensor, key: str) -> torch.Tensor:
+        param = next(self.net.parameters())
+        if isinstance(x, torch.Tensor):
+            return x.to(device=param.device, dtype=param.dtype)
+        arr = np.asarray(x)
+        if not np.issubdtype(arr.dtype, np.number):
+            raise TypeError(f"{key!r} must be numeric, got dtype {arr.dtype}")
+        return torch.tensor(arr, device=param.device, dtype=param.dtype)
+
+    def _encode_obs(self, obs: Mapping[str, np.ndarray | torch.Tensor]) -> torch.Tensor:
+        """Normalise and flatten the history: ``{key: (B, To, D)}`` -> ``(B, To * sum D)``."""
+        missing = [k for k in self.config.obs_keys if k not in obs]
+        if missing:
+            raise KeyError(f"observation lacks {missing}; the policy needs {list(self.config.obs_keys)}, got {sorted(obs)}")
+        feats = []
+        batch = None
+        for key, dim in self.config.obs_dims:
+            x = self._as_tensor(obs[key], key)
+            if x.ndim != 3 or x.shape[1:] != (self.config.obs_horizon, dim):
+                raise ValueError(
+                    f"observation {key!r} must have shape (B, {self.config.obs_horizon}, {dim}), got {tuple(x.shape)}"
+                )
+            if batch is not None and x.shape[0] != batch:
+                raise ValueError(f"observation {key!r} has batch size {x.shape[0]}, others have {batch}")
+            batch = x.shape[0]
+            feats.append(self.normalizer.normalize(key, x))
+        return rearrange(torch.cat(feats, dim=-1), "b t d -> b (t d)")
+
+    def _to_env_actions(self, actions: torch.Tensor) -> torch.Tensor:
+        """``(B, T_H, A)`` learned representation -> ``(B, T_H, 7)`` float32 env actions."""
+        if not self.config.rot6d:
+            return actions.float()
+        # rotation.py works in float64 numpy; Gram–Schmidt wants the precision anyway.
+        env = actions_from_rot6d(actions.detach().cpu().double().numpy())
+        return torch.from_numpy(env).to(device=actions.device, dtype=torch.float32)
+
+
+def _randn(shape: tuple[int, ...], generator: torch.Generator | None, device: torch.device, dtype: torch.dtype) -> torch.Tensor:
+    """Standard normal draw on ``generator``'s device (so a CPU seed gives the same noise anywhere)."""
+    gen_device = generator.device if generator is not None else device
+    return torch.randn(shape, generator=generator, device=gen_device, dtype=dtype).to(device)
+
+
+def _check_choice(name: str, value: str, choices: tuple[str, ...]) -> None:
+    if value not in choices:
+        raise ValueError(f"{name} must be one of {', '.join(choices)}; got {value!r}{did_you_mean(str(value), choices)}")
+
+
+def _check_normalizer(config: DiffusionPolicyConfig, normalizer: MinMaxNormalizer) -> MinMaxNormalizer:
+    """The normaliser restricted to the policy's fields, after checking each field and width.
+
+    Why loud: a normaliser fit on other keys or on 7-D actions for a rot6d policy would
+    otherwise feed silently wrong inputs (DESIGN.md, style 8). Extra fields are dropped.
+    """
+    if not isinstance(normalizer, MinMaxNormalizer):
+        raise TypeError(f"normalizer must be a MinMaxNormalizer, got {type(normalizer).__name__}")
+    needed = dict(config.obs_dims)
+    needed[ACTION_KEY] = config.action_dim
+    have = normalizer.dims
+    missing = [k for k in needed if k not in have]
+    if missing:
+        raise KeyError(f"normaliser lacks field(s) {missing} needed by the policy; it has {sorted(have)}")
+    for key, dim in needed.items():
+        if have[key] != dim:
+            what = f" (rot6d={config.rot6d}: {config.action_dim}-D actions)" if key == ACTION_KEY else ""
+            raise ValueError(f"normaliser field {key!r} has {have[key]} dims, the policy expects {dim}{what}")
+    return MinMaxNormalizer({k: normalizer.bounds(k) for k in needed})

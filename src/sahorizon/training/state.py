@@ -1,0 +1,80 @@
+"""Resumable training state as safetensors + JSON (no pickle), written atomically.
+
+Tensors: the model's and the EMA model's weights, the optimizer's per-parameter tensors and
+the data/noise generator's state. JSON: step, optimizer scalars, the run's history.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from pathlib import Path
+from typing import Any
+
+import torch
+from safetensors.torch import load_file, save_file
+
+STATE_TENSORS, STATE_JSON = "state.safetensors", "state.json"
+
+
+def _flatten_optimizer(opt: torch.optim.Optimizer) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
+    sd = opt.state_dict()
+    tensors, scalars = {}, {}
+    for idx, slot in sd["state"].items():
+        for name, value in slot.items():
+            if isinstance(value, torch.Tensor):
+                tensors[f"optim.{idx}.{name}"] = value.detach().clone().contiguous()
+            else:
+                scalars[f"{idx}.{name}"] = value
+    return tensors, {"param_groups": sd["param_groups"], "scalars": scalars}
+
+
+def _restore_optimizer(opt: torch.optim.Optimizer, tensors: dict[str, torch.Tensor], meta: dict[str, Any]) -> None:
+    state: dict[int, dict[str, Any]] = {}
+    for key, value in tensors.items():
+        if key.startswith("optim."):
+            _, idx, name = key.split(".", 2)
+            state.setdefault(int(idx), {})[name] = value
+    for key, value in meta["scalars"].items():
+        idx, name = key.split(".", 1)
+        state.setdefault(int(idx), {})[name] = value
+    opt.load_state_dict({"state": state, "param_groups": meta["param_groups"]})
+
+
+def save_train_state(directory: Path, model: torch.nn.Module, ema_model: torch.nn.Module,
+                     opt: torch.optim.Optimizer, generator: torch.Generator, info: dict[str, Any]) -> None:
+    """Write to ``directory`` via a temporary sibling and a rename, so a kill never leaves half."""
+    directory = Path(directory)
+    tmp = directory.with_name(directory.name + ".tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    tensors = {f"model.{k}": v.detach().clone().contiguous() for k, v in model.state_dict().items()}
+    tensors |= {f"ema.{k}": v.detach().clone().contiguous() for k, v in ema_model.state_dict().items()}
+    opt_tensors, opt_meta = _flatten_optimizer(opt)
+    tensors |= opt_tensors
+    tensors["generator"] = generator.get_state()
+    save_file(tensors, str(tmp / STATE_TENSORS))
+    (tmp / STATE_JSON).write_text(json.dumps({"optimizer": opt_meta, **info}, indent=1))
+    old = directory.with_name(directory.name + ".old")
+    shutil.rmtree(old, ignore_errors=True)
+    if directory.exists():
+        os.replace(directory, old)
+    os.replace(tmp, directory)
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def load_train_state(directory: Path, model: torch.nn.Module, ema_model: torch.nn.Module,
+                     opt: torch.optim.Optimizer, generator: torch.Generator) -> dict[str, Any]:
+    """Restore everything :func:`save_train_state` wrote; returns its ``info`` (step, history)."""
+    directory = Path(directory)
+    for name in (STATE_TENSORS, STATE_JSON):
+        if not (directory / name).exists():
+            raise FileNotFoundError(f"{directory / name}: no training state to resume from")
+    tensors = load_file(str(directory / STATE_TENSORS))
+    info = json.loads((directory / STATE_JSON).read_text())
+    model.load_state_dict({k[6:]: v for k, v in tensors.items() if k.startswith("model.")})
+    ema_model.load_state_dict({k[4:]: v for k, v in tensors.items() if k.startswith("ema.")})
+    _restore_optimizer(opt, tensors, info.pop("optimizer"))
+    generator.set_state(tensors["generator"])
+    return info

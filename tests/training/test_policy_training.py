@@ -1,0 +1,59 @@
+import json
+
+import pytest
+import torch
+from safetensors.torch import load_file
+
+from sahorizon.policies import load_policy
+from sahorizon.training.policy import TrainConfig, train_policy
+
+TINY = dict(steps=12, batch_size=8, pred_horizon=8, down_dims=(16, 32), warmup_steps=2, save_every=5,
+            log_every=4, threads=1)
+
+
+def test_resume_reproduces_an_uninterrupted_run(lift_demos, tmp_path):
+    straight = train_policy(TrainConfig(data=str(lift_demos), out=str(tmp_path / "a"), **TINY))
+    assert straight.steps == 12
+
+    cfg = TrainConfig(data=str(lift_demos), out=str(tmp_path / "b"), **TINY)
+
+    def interrupt(step, total, loss):
+        if step == 7:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        train_policy(cfg, progress=interrupt)
+    assert json.loads((tmp_path / "b" / "state" / "state.json").read_text())["step"] == 7
+    resumed = train_policy(cfg, resume=True)
+    assert resumed.steps == 12
+    a = load_file(str(tmp_path / "a" / "final" / "model.safetensors"))
+    b = load_file(str(tmp_path / "b" / "final" / "model.safetensors"))
+    assert a.keys() == b.keys()
+    for key in a:
+        assert torch.equal(a[key], b[key]), key
+
+
+def test_run_folder_and_loadable_checkpoint(lift_demos, tmp_path):
+    out = tmp_path / "run"
+    train_policy(TrainConfig(data=str(lift_demos), out=str(out), **TINY))
+    for name in ("config.json", "log.jsonl", "state/state.safetensors", "final/model.safetensors",
+                 "final/config.json", "best/model.safetensors"):
+        assert (out / name).exists(), name
+    rows = [json.loads(line) for line in (out / "log.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in rows] == [4, 8, 12] and all(r["loss"] > 0 for r in rows)
+    policy = load_policy(out / "best")
+    assert policy.spec.pred_horizon == 8
+    obs = {k: torch.zeros(1, 2, d) for k, d in dict(policy.spec.obs_dims).items()}
+    assert tuple(policy.predict_chunk(obs, generator=torch.Generator().manual_seed(0)).shape) == (1, 8, 7)
+
+
+def test_existing_run_needs_resume_and_resume_needs_same_settings(lift_demos, tmp_path):
+    cfg = TrainConfig(data=str(lift_demos), out=str(tmp_path / "r"), **TINY)
+    train_policy(cfg)
+    with pytest.raises(FileExistsError, match="--resume"):
+        train_policy(cfg)
+    changed = TrainConfig(data=str(lift_demos), out=str(tmp_path / "r"), **(TINY | {"batch_size": 4}))
+    with pytest.raises(ValueError, match="batch_size"):
+        train_policy(changed, resume=True)
+    with pytest.raises(FileNotFoundError, match="nothing to resume"):
+        train_policy(TrainConfig(data=str(lift_demos), out=str(tmp_path / "none"), **TINY), resume=True)
