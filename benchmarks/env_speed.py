@@ -6,6 +6,9 @@ with the expert's success rate over the attempts (seeds start at --seed; attempt
 
     .venv/bin/python benchmarks/env_speed.py                 # all tasks, 100 demos
     .venv/bin/python benchmarks/env_speed.py --tasks lift can --demos 20
+
+ToolHang's scripted expert does not complete the task yet (README), so by default it gets the
+steps/s figure only; ``--collect-tasks`` chooses which tasks are collected.
 """
 
 from __future__ import annotations
@@ -49,6 +52,7 @@ def collection(task: str, demos: int, workers: int, seed: int) -> tuple[float, i
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--tasks", nargs="+", default=["lift", "can", "square", "tool_hang"])
+    parser.add_argument("--collect-tasks", nargs="+", default=["lift", "can", "square"])
     parser.add_argument("--demos", type=int, default=100)
     parser.add_argument("--steps", type=int, default=1000, help="env steps for the steps/s figure")
     parser.add_argument("--workers", type=int, nargs="+", default=[1, 2])
@@ -59,6 +63,9 @@ def main() -> None:
           + f" {'success':>14} {'mean len':>8}", flush=True)
     for task in args.tasks:
         rate = steps_per_second(task, args.steps)
+        if task not in args.collect_tasks:
+            print(f"{task:<10} {rate:8.0f}   (no collection)", flush=True)
+            continue
         times, attempts, mean_len = [], 0, 0.0
         for w in args.workers:
             elapsed, attempts, mean_len = collection(task, args.demos, w, args.seed)

@@ -187,9 +187,10 @@ def evaluate(cfg: EvalConfig, out: Path, progress: Callable[[dict[str, Any]], No
     """Run the missing seeds of ``cfg`` and append them to ``out``; returns the summary of all."""
     out.parent.mkdir(parents=True, exist_ok=True)
     done = read_results(out, cfg.identity())
-    done_seeds = {r["seed"] for r in done}
+    wanted = set(cfg.seeds)
+    rows = [r for r in done if r["seed"] in wanted]
+    done_seeds = {r["seed"] for r in rows}
     todo = [s for s in cfg.seeds if s not in done_seeds]
-    rows = [r for r in done if r["seed"] in set(cfg.seeds)]
     with out.open("a") as fh:
         for row in _results(cfg, todo) if todo else iter(()):
             fh.write(json.dumps(row, default=_json_default) + "\n")
