@@ -8,6 +8,7 @@ import torch
 
 from sahorizon.data.normalizer import MinMaxNormalizer
 from sahorizon.execution import ChunkExecutor, FixedHorizon, HorizonDecision
+from sahorizon.horizon import SAHorizon, sa_horizon
 from sahorizon.policies import DiffusionPolicy
 from sahorizon.policies.diffusion import DiffusionPolicyConfig
 from sahorizon.policies.unet import UNetConfig
@@ -30,7 +31,23 @@ def _obs(t: int) -> dict[str, np.ndarray]:
     return {k: np.full(d, float(t)) for k, d in DIMS.items()}
 
 
-RULES = [FixedHorizon(1), FixedHorizon(3), FixedHorizon(T_H)]
+def _forecaster():
+    """A real (untrained) SA forecaster over the same observation keys, T_H = 8."""
+    from sahorizon.attention.features import FeatureMap
+    from sahorizon.attention.forecaster import Forecaster, ForecasterConfig
+
+    rng = np.random.default_rng(1)
+    frames = {k: rng.normal(size=(40, d)) for k, d in DIMS.items()}
+    features = FeatureMap.fit(frames, task="lift")
+    norm = MinMaxNormalizer.fit({"obs": rng.normal(size=(40, features.dim)), "action": rng.normal(size=(40, 10))})
+    torch.manual_seed(0)
+    cfg = ForecasterConfig(obs_dim=features.dim, pred_horizon=T_H, d_model=16, n_layers=1, n_heads=2)
+    return Forecaster(cfg, features, norm, torch.tensor([0.0, 1.0, 1e-3])).eval()
+
+
+FORECASTER = _forecaster()
+RULES = [FixedHorizon(1), FixedHorizon(3), FixedHorizon(T_H),
+         SAHorizon(FORECASTER, c_att=0.0), SAHorizon(FORECASTER, c_att=3.0), SAHorizon(FORECASTER, c_att=1e9)]
 
 
 @pytest.mark.parametrize("rule", RULES, ids=repr)
@@ -43,6 +60,19 @@ def test_rule_conformance(rule):
     assert 1 <= first.exec_horizon <= T_H
     assert first.exec_horizon == second.exec_horizon
     assert isinstance(dict(first.info), dict)
+
+
+def test_sa_rule_applies_eq21_to_its_forecast():
+    chunk = np.random.default_rng(2).normal(size=(T_H, 7))
+    history = {k: np.ones((2, d)) for k, d in DIMS.items()}
+    for c_att in (0.0, 1.0, 3.0, 1e9):
+        rule = SAHorizon(FORECASTER, c_att=c_att)
+        decision = rule.decide(chunk, history)
+        forecast = np.asarray(decision.info["forecast"])
+        assert forecast.shape == (T_H,) and np.all(forecast >= 0)
+        assert decision.exec_horizon == sa_horizon(rule.forecast(chunk, history), c_att)
+    assert SAHorizon(FORECASTER, c_att=0.0).decide(chunk, history).exec_horizon == 1
+    assert SAHorizon(FORECASTER, c_att=1e9).decide(chunk, history).exec_horizon == T_H
 
 
 @pytest.mark.parametrize("t_a", [1, 3, T_H])

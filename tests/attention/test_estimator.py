@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+import torch
 from scipy.stats import spearmanr
 
 from sahorizon.attention import EstimatorConfig, SpatialAttentionEstimator
@@ -101,3 +102,22 @@ def test_bad_input_names_the_problem(nonlinear_fit):
         nonlinear_fit.attention(np.array([[0.0, 0.0], [np.nan, 0.0]]), np.zeros((2, 1)))
     with pytest.raises(ValueError, match="space"):
         nonlinear_fit.attention(np.zeros((1, 2)), np.zeros((1, 1)), space="latent")
+
+
+def test_resume_reproduces_an_uninterrupted_fit(tmp_path):
+    rng = np.random.default_rng(5)
+    o, a = pairs(nonlinear, 500, rng)
+    cfg = EstimatorConfig(hidden=16, depth=1, steps=120, batch_size=32, warmup_steps=2, threads=1)
+    whole = SpatialAttentionEstimator.fit(o, a, config=cfg, seed=3)
+
+    def interrupt(step, loss):
+        if step >= 60:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        SpatialAttentionEstimator.fit(o, a, config=cfg, seed=3, state_dir=tmp_path / "s", save_every=40,
+                                      progress=interrupt)
+    resumed = SpatialAttentionEstimator.fit(o, a, config=cfg, seed=3, state_dir=tmp_path / "s", save_every=40)
+    for (k, v), (_, w) in zip(whole.net.state_dict().items(), resumed.net.state_dict().items()):
+        assert torch.equal(v, w), k
+    np.testing.assert_array_equal(whole.attention(o[:5], a[:5]), resumed.attention(o[:5], a[:5]))

@@ -37,6 +37,7 @@ from safetensors.torch import load_file, save_file
 from sahorizon.attention.score import ScoreNet, ScoreNetConfig
 from sahorizon.data.normalizer import MinMaxNormalizer
 from sahorizon.policies._config import check_fields
+from sahorizon.training.state import STATE_JSON, load_train_state, save_train_state
 
 CONFIG_FILE = "config.json"
 WEIGHTS_FILE = "model.safetensors"
@@ -71,7 +72,7 @@ class EstimatorConfig:
     valid_fraction: float = 0.1
     heldout_noise_draws: int = 8
     obs_min_range: float | tuple[float, ...] = 1e-3
-    action_min_range: float | tuple[float, ...] = 1e-3
+    action_min_range: float | tuple[float, ...] = 0.02
     ema_decay: float = 0.999
     threads: int = 2
 
@@ -161,12 +162,16 @@ class SpatialAttentionEstimator:
         seed: int = 0,
         valid: np.ndarray | None = None,
         progress: Callable[[int, float], None] | None = None,
+        state_dir: str | Path | None = None,
+        save_every: int = 500,
     ) -> SpatialAttentionEstimator:
         """Train on pairs ``obs`` ``(N, D_o)``, ``actions`` ``(N, D_a)`` (raw units).
 
         ``valid`` ``(N,)`` bool marks the held-out rows used to choose ``label_sigma`` (pass the
         rows of held-out *episodes*; by default a random ``valid_fraction`` of rows). The final
         estimator keeps the EMA weights. ``progress(step, loss)`` is called every 50 steps.
+        With ``state_dir``, the training state is saved there every ``save_every`` steps and a
+        later call with the same arguments resumes from the last save exactly.
         """
         config = config or EstimatorConfig()
         obs, actions = _check_pairs(obs, actions)
@@ -196,9 +201,20 @@ class SpatialAttentionEstimator:
         ema = ScoreNet(net_cfg).requires_grad_(False)
         ema.load_state_dict(net.state_dict())
         opt = torch.optim.AdamW(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
-        loss_value = float("nan")
+        start, loss_value = 0, float("nan")
+        if state_dir is not None and (Path(state_dir) / STATE_JSON).exists():
+            info = load_train_state(Path(state_dir), net, ema, opt, gen)
+            if info.get("config") != config.to_dict() or info.get("seed") != seed or info.get("rows") != n:
+                raise ValueError(f"{state_dir}: saved training state is of another fit (config, seed or data differ)")
+            start, loss_value = int(info["step"]), float(info["loss"])
+
+        def save(step: int) -> None:
+            if state_dir is not None:
+                save_train_state(Path(state_dir), net, ema, opt, gen,
+                                 {"step": step, "loss": loss_value, "config": config.to_dict(), "seed": seed, "rows": n})
+
         with _threads(config.threads):
-            for step in range(config.steps):
+            for step in range(start, config.steps):
                 for group in opt.param_groups:
                     group["lr"] = _lr(step, config)
                 idx = torch.randint(0, len(x_train), (config.batch_size,), generator=gen)
@@ -216,6 +232,9 @@ class SpatialAttentionEstimator:
                 loss_value = float(loss.detach())
                 if progress is not None and (step % 50 == 0 or step == config.steps - 1):
                     progress(step, loss_value)
+                if (step + 1) % save_every == 0:
+                    save(step + 1)
+        save(config.steps)
 
         report = FitReport(train_rows=int((~valid).sum()), valid_rows=int(valid.sum()), final_loss=loss_value)
         est = cls(ema, normalizer, config, report)

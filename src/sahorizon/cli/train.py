@@ -8,7 +8,7 @@ from typing import Annotated
 import typer
 from tqdm import tqdm
 
-app = typer.Typer(help="Train models: the base policy (score networks and forecaster later).",
+app = typer.Typer(help="Train models: the base policy, the SA score model, the SA forecaster.",
                   no_args_is_help=True, add_completion=False)
 
 
@@ -67,3 +67,9 @@ def policy(
     for row in result.best:
         typer.echo(f"  step {row['step']}: selection success {row['success_rate']:.0%}")
     typer.echo(f"best checkpoint: {result.out / 'best'}")
+
+
+from sahorizon.cli.train_attention import forecaster, scores  # noqa: E402  (registered on the same group)
+
+app.command("scores")(scores)
+app.command("forecaster")(forecaster)

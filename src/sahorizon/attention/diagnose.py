@@ -1,0 +1,83 @@
+"""Diagnostics of SA labels: where along a demonstration SA sits, and what carries it.
+
+- **Held-out gain per σ**: weighted DSM loss of the conditional vs the unconditional score on the
+  held-out demos (from the score model's fit report). SA is meaningful only where the condition
+  helps on trajectories the model did not see.
+- **Group shares**: fraction of ``Σ ||∇_x log π||²`` carried by each feature group (e.g. the
+  cube position, the gripper quaternion) over all held-out steps; a near-constant group with a
+  large share points at a normalisation artefact rather than at the demonstrator.
+- **Decision-point ratio**: mean SA within ``radius`` steps of a *gripper command change* (the
+  grasp: open → closed; the place/release: closed → open) over mean SA elsewhere. These are the
+  steps where the paper's Fig. 4 peaks (grasp, insert); a ratio near 1 means SA has no structure.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from sahorizon.attention.features import group_shares
+from sahorizon.attention.labels import ScoreModel
+from sahorizon.data.hdf5 import Episode
+
+
+def gripper_events(actions: np.ndarray) -> list[tuple[int, str]]:
+    """``[(step, "grasp" | "release")]``: steps where the gripper command changes sign."""
+    closed = np.asarray(actions)[:, -1] > 0
+    change = np.flatnonzero(closed[1:] != closed[:-1]) + 1
+    return [(int(t), "grasp" if closed[t] else "release") for t in change]
+
+
+def event_mask(length: int, events: list[tuple[int, str]], radius: int, kind: str | None = None) -> np.ndarray:
+    """``(T,)`` bool: within ``radius`` steps of an event (of ``kind``, or any)."""
+    mask = np.zeros(length, dtype=bool)
+    for t, k in events:
+        if kind is None or k == kind:
+            mask[max(0, t - radius): t + radius + 1] = True
+    return mask
+
+
+@dataclass
+class Diagnosis:
+    label_sigma: float
+    heldout: list  # HeldoutRow per σ
+    shares: dict[str, float]
+    near_ratio: dict[str, float]  # "any", "grasp", "release" -> mean SA near / mean SA elsewhere
+    demos: int
+    steps: int
+
+    def lines(self) -> list[str]:
+        out = [f"held-out DSM loss per sigma (conditional vs unconditional; labels at sigma {self.label_sigma:g}):"]
+        for r in self.heldout:
+            mark = "  <- labels" if np.isclose(r.sigma, self.label_sigma) else ""
+            out.append(f"  sigma {r.sigma:6.3f}: cond {r.conditional:.4f}  uncond {r.unconditional:.4f}  "
+                       f"gain {r.gain:+.2%} (± {r.gain_stderr:.2%}){mark}")
+        out.append(f"SA share per feature group ({self.demos} held-out demos, {self.steps} steps):")
+        for name, share in sorted(self.shares.items(), key=lambda kv: -kv[1]):
+            out.append(f"  {name:<34} {share:6.1%}")
+        out.append("mean SA near gripper decisions / elsewhere:")
+        for name, ratio in self.near_ratio.items():
+            out.append(f"  {name:<8} {ratio:.2f}")
+        return out
+
+
+def diagnose(model: ScoreModel, episodes: list[Episode], radius: int = 8) -> Diagnosis:
+    grads, atts, masks = [], [], {"any": [], "grasp": [], "release": []}
+    for ep in episodes:
+        x, c = model.pairs(ep)
+        g = model.estimator.log_prob_gradient(x, c, space="normalized")  # (T, D_x)
+        grads.append(g**2)
+        atts.append(np.sum(g**2, axis=1))
+        events = gripper_events(ep.actions)
+        for kind in masks:
+            masks[kind].append(event_mask(ep.length, events, radius, None if kind == "any" else kind))
+    sq = np.concatenate(grads)
+    att = np.concatenate(atts)
+    ratios = {}
+    for kind, parts in masks.items():
+        m = np.concatenate(parts)
+        ratios[kind] = float(att[m].mean() / att[~m].mean()) if m.any() and (~m).any() else float("nan")
+    r = model.estimator.report
+    return Diagnosis(r.label_sigma, r.heldout, group_shares(model.features.groups(), sq), ratios,
+                     len(episodes), len(att))

@@ -1,0 +1,178 @@
+"""Spatial Attention labels for every demonstration step, and the files they live in.
+
+A *score model* directory (``sahorizon train scores``) holds the estimator
+(``config.json`` + ``model.safetensors``) and ``features.json``: the feature map
+(:mod:`sahorizon.attention.features`) and the action-window length ``window``. The estimator's
+pairs are ``x_t = (o_{t-1}, o_t)`` and ``c_t = [a_t .. a_{t+window-1}]`` in the 10-D rot6d
+action representation (continuous, unlike axis-angle at π), flattened.
+
+Labels go to a **sidecar file** in robomimic's layout, by default beside the data
+(``data/lift.hdf5`` -> ``data/lift.sa.hdf5``)::
+
+    data/demo_<i>/spatial_attention   (T,) float64, Att at each step t (aligned with a_t)
+    attrs: source (data file name), scores (score model dir), label_sigma, norm, expectation,
+           space ("normalized"), n_samples
+
+Why a sidecar and not a dataset inside the demo file: labels depend on a score model and its
+options, so several can coexist, and the user's (possibly published) data is never modified.
+``space`` is "normalized": the forecaster and the horizon rule work with SA with respect to the
+normalised, floored features, where dimensions are commensurable.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+import torch
+
+from sahorizon.attention.estimator import SpatialAttentionEstimator
+from sahorizon.attention.features import FeatureMap, action_windows
+from sahorizon.data.hdf5 import DemoFile, Episode
+from sahorizon.data.rotation import actions_to_rot6d
+
+FEATURES_FILE = "features.json"
+LABEL_KEY = "spatial_attention"
+
+
+@dataclass
+class ScoreModel:
+    """The estimator with the feature map and action window it was trained on."""
+
+    estimator: SpatialAttentionEstimator
+    features: FeatureMap
+    window: int
+    info: dict[str, Any]
+
+    def pairs(self, episode: Episode) -> tuple[np.ndarray, np.ndarray]:
+        """One episode -> ``x`` ``(T, D_x)``, ``c`` ``(T, window * 10)``."""
+        return episode_pairs(episode, self.features, self.window)
+
+    def save(self, directory: str | Path) -> Path:
+        directory = Path(directory)
+        self.estimator.save(directory)
+        meta = {"features": self.features.to_dict(), "window": self.window, **self.info}
+        (directory / FEATURES_FILE).write_text(json.dumps(meta, indent=2) + "\n")
+        return directory
+
+    @classmethod
+    def load(cls, directory: str | Path) -> ScoreModel:
+        directory = Path(directory)
+        path = directory / FEATURES_FILE
+        if not path.is_file():
+            raise FileNotFoundError(f"score model {directory} lacks {FEATURES_FILE} (train it with `sahorizon train scores`)")
+        meta = json.loads(path.read_text())
+        features = FeatureMap.from_dict(meta.pop("features"))
+        window = int(meta.pop("window"))
+        return cls(SpatialAttentionEstimator.load(directory), features, window, meta)
+
+
+def episode_pairs(episode: Episode, features: FeatureMap, window: int) -> tuple[np.ndarray, np.ndarray]:
+    x = features.episode(episode.obs)  # (T, D_x)
+    c = action_windows(actions_to_rot6d(episode.actions), window)  # (T, window * 10)
+    return x, c
+
+
+def default_label_path(data: str | Path) -> Path:
+    data = Path(data)
+    return data.with_name(data.stem + ".sa.hdf5")
+
+
+@dataclass(frozen=True)
+class LabelOptions:
+    """``norm``: "squared" (the paper's, default) or "plain"; ``expectation``: "dataset" (the
+    recorded action is one sample of ``a ~ π(·|o)``) or "policy" (mean over ``n_samples``
+    chunks of a policy checkpoint, their first ``window`` actions)."""
+
+    norm: str = "squared"
+    expectation: str = "dataset"
+    n_samples: int = 8
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.norm not in ("squared", "plain"):
+            raise ValueError(f"norm must be 'squared' or 'plain', got {self.norm!r}")
+        if self.expectation not in ("dataset", "policy"):
+            raise ValueError(f"expectation must be 'dataset' or 'policy', got {self.expectation!r}")
+        if self.n_samples < 1:
+            raise ValueError(f"n_samples must be >= 1, got {self.n_samples}")
+
+
+def label_demos(data: str | Path, scores: str | Path, out: str | Path | None = None,
+                options: LabelOptions | None = None, policy: Any = None,
+                progress: Callable[[int, int], None] | None = None) -> Path:
+    """Label every demo of ``data`` with SA from the score model in ``scores``; returns the file.
+
+    ``policy`` (a ``ChunkPolicy``) is needed for ``expectation="policy"``.
+    """
+    options = options or LabelOptions()
+    model = ScoreModel.load(scores)
+    out = Path(out) if out is not None else default_label_path(data)
+    if options.expectation == "policy" and policy is None:
+        raise ValueError("expectation='policy' needs a policy checkpoint to sample actions from")
+    tmp = out.with_name(out.name + ".tmp")
+    with DemoFile(data, obs_keys=model.features.config.keys) as f, h5py.File(tmp, "w") as h:
+        grp = h.create_group("data")
+        names = f.demo_names
+        for i, name in enumerate(names):
+            episode = f.load(name)
+            x, c = model.pairs(episode)
+            if options.expectation == "dataset":
+                att = _attention(model, x, c, options.norm)
+            else:
+                att = _policy_attention(model, policy, episode, x, options)
+            d = grp.create_dataset(f"{name}/{LABEL_KEY}", data=att.astype(np.float64))
+            d.attrs["num_samples"] = len(att)
+            if progress is not None:
+                progress(i + 1, len(names))
+        h.attrs.update({"source": Path(data).name, "scores": str(scores), "label_sigma": model.estimator.label_sigma,
+                        "norm": options.norm, "expectation": options.expectation, "space": "normalized",
+                        "n_samples": options.n_samples if options.expectation == "policy" else 1})
+    tmp.replace(out)
+    return out
+
+
+def _attention(model: ScoreModel, x: np.ndarray, c: np.ndarray, norm: str) -> np.ndarray:
+    return model.estimator.attention(x, c, space="normalized", norm=norm)
+
+
+def _policy_attention(model: ScoreModel, policy: Any, episode: Episode, x: np.ndarray,
+                      options: LabelOptions) -> np.ndarray:
+    """Mean SA over ``n_samples`` policy chunks per step (the paper's ``a ~ π(·|o)``)."""
+    spec = policy.spec
+    gen = torch.Generator().manual_seed(options.seed)
+    length = episode.length
+    idx = np.clip(np.arange(length)[:, None] + np.arange(-spec.obs_horizon + 1, 1)[None], 0, length - 1)
+    hist = {k: np.repeat(episode.obs[k][idx], options.n_samples, axis=0) for k in spec.obs_keys}  # (T*N, To, D)
+    chunks = policy.predict_chunk(hist, generator=gen)  # (T*N, T_H, 7)
+    chunks = chunks.detach().cpu().double().numpy() if isinstance(chunks, torch.Tensor) else np.asarray(chunks)
+    first = actions_to_rot6d(chunks[:, : model.window]).reshape(len(chunks), -1)  # (T*N, window * 10)
+    att = _attention(model, np.repeat(x, options.n_samples, axis=0), first, options.norm)
+    return att.reshape(length, options.n_samples).mean(axis=1)
+
+
+def read_labels(path: str | Path, demos: list[str] | None = None) -> dict[str, np.ndarray]:
+    """``{demo: (T,)}`` from a label sidecar; a missing file or demo is named in the error."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"label file {path} does not exist (make it with `sahorizon attention label`)")
+    with h5py.File(path, "r") as h:
+        if "data" not in h:
+            raise ValueError(f"{path}: no 'data' group; not a Spatial Attention label file")
+        names = demos if demos is not None else list(h["data"])
+        out = {}
+        for name in names:
+            if name not in h["data"] or LABEL_KEY not in h["data"][name]:
+                raise KeyError(f"{path}: data/{name}/{LABEL_KEY} is missing")
+            out[name] = np.asarray(h["data"][name][LABEL_KEY], dtype=np.float64)
+    return out
+
+
+def label_attrs(path: str | Path) -> dict[str, Any]:
+    with h5py.File(path, "r") as h:
+        return {k: (v.item() if hasattr(v, "item") else v) for k, v in h.attrs.items()}

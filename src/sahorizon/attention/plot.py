@@ -1,0 +1,50 @@
+"""SA along one demonstration, with the gripper, to see where it peaks (the paper's Fig. 4 shape)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from sahorizon.attention.diagnose import gripper_events
+from sahorizon.attention.labels import default_label_path, label_attrs, read_labels
+from sahorizon.data.hdf5 import DemoFile
+
+
+def plot_demo(data: str | Path, demo: int, labels: str | Path | None = None, out: str | Path | None = None) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")  # off-screen, no display needed
+    import matplotlib.pyplot as plt
+
+    labels = Path(labels) if labels is not None else default_label_path(data)
+    name = f"demo_{demo}"
+    att = read_labels(labels, [name])[name]
+    attrs = label_attrs(labels)
+    with DemoFile(data, obs_keys=("robot0_gripper_qpos",)) as f:
+        episode = f.load(name)
+    out = Path(out) if out is not None else labels.with_name(f"{labels.stem}_{name}.png")
+
+    t = np.arange(episode.length)
+    fig, ax = plt.subplots(figsize=(8, 3.2), dpi=120)
+    ax.semilogy(t, np.maximum(att, 1e-12), color="tab:red", lw=1.5, label="Spatial Attention")
+    ax.set_xlabel("control step (20 Hz)")
+    ax.set_ylabel(f"SA ({attrs.get('norm', 'squared')} norm, σ={attrs.get('label_sigma', float('nan')):.3g})")
+    twin = ax.twinx()
+    opening = episode.obs["robot0_gripper_qpos"][:, 0] - episode.obs["robot0_gripper_qpos"][:, 1]
+    twin.plot(t, opening, color="tab:blue", lw=1, label="gripper opening (m)")
+    twin.step(t, 0.02 + 0.02 * (episode.actions[:, -1] > 0), color="tab:gray", lw=1, ls="--", where="post",
+              label="gripper command (closed high)")
+    twin.set_ylabel("gripper")
+    for step, kind in gripper_events(episode.actions):
+        ax.axvline(step, color="k", lw=0.6, alpha=0.5)
+        ax.text(step, ax.get_ylim()[1], kind, rotation=90, va="top", ha="right", fontsize=7)
+    lines = ax.get_legend_handles_labels()
+    more = twin.get_legend_handles_labels()
+    ax.legend(lines[0] + more[0], lines[1] + more[1], fontsize=7, loc="lower right")
+    ax.set_title(f"{Path(data).name} {name}: Spatial Attention along the demonstration", fontsize=9)
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out)
+    plt.close(fig)
+    return out

@@ -1,0 +1,94 @@
+"""``sahorizon attention label | plot | diagnose``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from tqdm import tqdm
+
+app = typer.Typer(help="Spatial Attention labels for demonstrations: write, plot, diagnose.",
+                  no_args_is_help=True, add_completion=False)
+
+
+@app.command("label")
+def label(
+    data: Annotated[Path, typer.Option(help="Demonstrations (robomimic-layout HDF5).")],
+    scores: Annotated[Path, typer.Option(help="Score-model folder from `sahorizon train scores`.")],
+    out: Annotated[Path | None, typer.Option(help="Label file (default: <data stem>.sa.hdf5 beside DATA).")] = None,
+    norm: Annotated[str, typer.Option(help="'squared' ||∇ log π||² (the paper's) or 'plain' ||∇ log π||.")] = "squared",
+    expectation: Annotated[str, typer.Option(help="'dataset': the recorded action; 'policy': mean over policy samples.")] = "dataset",
+    policy: Annotated[Path | None, typer.Option(help="Policy checkpoint for --expectation policy.")] = None,
+    n_samples: Annotated[int, typer.Option(help="Policy samples per step for --expectation policy.")] = 8,
+    seed: Annotated[int, typer.Option(help="Seed of the policy samples.")] = 0,
+) -> None:
+    """Write SA for every demo step (in the score model's normalised feature space) to a sidecar file."""
+    from sahorizon.attention.labels import LabelOptions, label_demos
+
+    try:
+        options = LabelOptions(norm, expectation, n_samples, seed)
+    except ValueError as err:
+        raise typer.BadParameter(str(err)) from None
+    chunk_policy = None
+    if policy is not None:
+        from sahorizon.policies import load_policy
+
+        chunk_policy = load_policy(policy)
+    bar = tqdm(desc="label", unit="demo")
+
+    def progress(done: int, total: int) -> None:
+        bar.total = total
+        bar.update(done - bar.n)
+
+    try:
+        path = label_demos(data, scores, out, options, chunk_policy, progress)
+    except (FileNotFoundError, KeyError, ValueError) as err:
+        typer.echo(f"error: {err}", err=True)
+        raise typer.Exit(2) from None
+    finally:
+        bar.close()
+    typer.echo(f"wrote {path}")
+
+
+@app.command("plot")
+def plot(
+    data: Annotated[Path, typer.Option(help="Demonstrations (robomimic-layout HDF5).")],
+    demo: Annotated[int, typer.Option(help="Demo index i (data/demo_<i>).")] = 0,
+    labels: Annotated[Path | None, typer.Option(help="Label file (default: <data stem>.sa.hdf5 beside DATA).")] = None,
+    out: Annotated[Path | None, typer.Option(help="PNG to write (default: <labels stem>_demo_<i>.png).")] = None,
+) -> None:
+    """Draw SA along one demonstration with the gripper command and opening."""
+    from sahorizon.attention.plot import plot_demo
+
+    try:
+        path = plot_demo(data, demo, labels, out)
+    except (FileNotFoundError, KeyError, ValueError) as err:
+        typer.echo(f"error: {err}", err=True)
+        raise typer.Exit(2) from None
+    typer.echo(f"wrote {path}")
+
+
+@app.command("diagnose")
+def diagnose(
+    data: Annotated[Path, typer.Option(help="Demonstrations; the mask/valid demos are diagnosed.")],
+    scores: Annotated[Path, typer.Option(help="Score-model folder from `sahorizon train scores`.")],
+    radius: Annotated[int, typer.Option(help="Steps around a gripper command change that count as 'near'.")] = 8,
+    split: Annotated[str, typer.Option(help="Which mask's demos to diagnose.")] = "valid",
+) -> None:
+    """Print the held-out gain per σ, SA's share per feature group and SA near gripper decisions."""
+    from sahorizon.attention.diagnose import diagnose as run
+    from sahorizon.attention.labels import ScoreModel
+    from sahorizon.data.hdf5 import DemoFile
+
+    try:
+        model = ScoreModel.load(scores)
+        with DemoFile(data, obs_keys=model.features.config.keys) as f:
+            episodes = [f.load(n) for n in f.split(split)]
+        if not episodes:
+            raise ValueError(f"{data}: mask/{split} lists no demos")
+        result = run(model, episodes, radius)
+    except (FileNotFoundError, KeyError, ValueError) as err:
+        typer.echo(f"error: {err}", err=True)
+        raise typer.Exit(2) from None
+    typer.echo("\n".join(result.lines()))

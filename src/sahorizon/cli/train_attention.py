@@ -1,0 +1,96 @@
+"""``sahorizon train scores`` and ``sahorizon train forecaster``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from tqdm import tqdm
+
+
+def _run(desc: str, total: int, fn):
+    bar = tqdm(desc=desc, total=total, unit="step")
+
+    def progress(step: int, loss: float) -> None:
+        bar.n = step + 1
+        bar.set_postfix(loss=f"{loss:.4f}", refresh=False)
+        bar.refresh()
+
+    try:
+        return fn(progress)
+    except KeyboardInterrupt:
+        bar.close()
+        typer.echo("\ninterrupted; the last periodic state stands. Continue with the same command plus --resume", err=True)
+        raise typer.Exit(130) from None
+    except (FileExistsError, FileNotFoundError, KeyError, ValueError) as err:
+        bar.close()
+        typer.echo(f"error: {err}", err=True)
+        raise typer.Exit(2) from None
+    finally:
+        bar.close()
+
+
+def scores(
+    data: Annotated[Path, typer.Option(help="Demonstrations (robomimic-layout HDF5); its mask/valid demos are held out.")],
+    out: Annotated[Path, typer.Option(help="Score-model folder (config.json, model.safetensors, features.json, state/).")],
+    extra_data: Annotated[list[Path] | None, typer.Option(help="More demo files of the same task, all used for training.")] = None,
+    window: Annotated[int, typer.Option(help="Conditioning action window a_t..a_{t+w-1}.")] = 1,
+    steps: Annotated[int, typer.Option(help="Gradient steps.")] = 4000,
+    batch_size: Annotated[int, typer.Option(help="Batch size.")] = 512,
+    hidden: Annotated[int, typer.Option(help="MLP width.")] = 512,
+    depth: Annotated[int, typer.Option(help="Residual blocks.")] = 4,
+    lr: Annotated[float, typer.Option(help="Peak AdamW learning rate.")] = 1e-3,
+    weight_decay: Annotated[float, typer.Option(help="AdamW weight decay (regularises the conditional fit).")] = 1e-4,
+    label_sigma: Annotated[float | None, typer.Option(help="Read SA at this σ instead of choosing it on held-out demos.")] = None,
+    seed: Annotated[int, typer.Option(help="Training seed.")] = 0,
+    threads: Annotated[int, typer.Option(help="torch threads.")] = 2,
+    resume: Annotated[bool, typer.Option("--resume", help="Continue an interrupted run in OUT exactly.")] = False,
+) -> None:
+    """Train the score model (conditional + null condition) whose difference gives Spatial Attention."""
+    from sahorizon.attention.estimator import EstimatorConfig
+    from sahorizon.training.scores import ScoreTrainConfig, train_scores
+
+    try:
+        est = EstimatorConfig(hidden=hidden, depth=depth, steps=steps, batch_size=batch_size, lr=lr,
+                              weight_decay=weight_decay, label_sigma=label_sigma, threads=threads)
+        cfg = ScoreTrainConfig(str(data), str(out), tuple(str(p) for p in extra_data or ()), window, seed, est)
+    except ValueError as err:
+        raise typer.BadParameter(str(err)) from None
+    model = _run("train scores", steps, lambda p: train_scores(cfg, resume=resume, progress=p))
+    r = model.estimator.report
+    typer.echo(f"{out}: {model.info['train_demos']} training demos, {model.info['heldout_demos']} held out")
+    typer.echo(f"{'sigma':>7} {'cond DSM':>9} {'uncond DSM':>10} {'gain':>7}")
+    for row in r.heldout:
+        typer.echo(f"{row.sigma:7.3f} {row.conditional:9.4f} {row.unconditional:10.4f} {row.gain:+7.1%}")
+    typer.echo(f"labels read at sigma {r.label_sigma:g} ({r.chosen_by})")
+
+
+def forecaster(
+    data: Annotated[Path, typer.Option(help="Demonstrations; mask/train for training, mask/valid for validation.")],
+    out: Annotated[Path, typer.Option(help="Forecaster folder (config.json, model.safetensors, log.jsonl, state/).")],
+    labels: Annotated[Path | None, typer.Option(help="SA label file (default: the sidecar beside DATA, <stem>.sa.hdf5).")] = None,
+    pred_horizon: Annotated[int | None, typer.Option(help="T_H (default: the task preset, as the policy's).")] = None,
+    steps: Annotated[int, typer.Option(help="Gradient steps.")] = 3000,
+    batch_size: Annotated[int, typer.Option(help="Batch size.")] = 256,
+    lr: Annotated[float, typer.Option(help="Peak AdamW learning rate.")] = 1e-3,
+    d_model: Annotated[int, typer.Option(help="Transformer width.")] = 64,
+    n_layers: Annotated[int, typer.Option(help="Transformer layers.")] = 2,
+    eval_every: Annotated[int, typer.Option(help="Steps between held-out validations.")] = 250,
+    seed: Annotated[int, typer.Option(help="Training seed.")] = 0,
+    threads: Annotated[int, typer.Option(help="torch threads.")] = 2,
+    resume: Annotated[bool, typer.Option("--resume", help="Continue an interrupted run in OUT.")] = False,
+) -> None:
+    """Train the transformer that forecasts SA along an action chunk (paper §IV-C)."""
+    from sahorizon.training.forecaster import ForecasterTrainConfig, train_forecaster
+
+    try:
+        cfg = ForecasterTrainConfig(str(data), str(out), str(labels) if labels else None, pred_horizon, seed, steps,
+                                    batch_size, lr, d_model=d_model, n_layers=n_layers, eval_every=eval_every,
+                                    threads=threads)
+    except ValueError as err:
+        raise typer.BadParameter(str(err)) from None
+    _, summary = _run("train forecaster", steps, lambda p: train_forecaster(cfg, resume=resume, progress=p))
+    typer.echo(f"{out}: best step {summary['best_step']}, held-out loss {summary['valid_loss']:.4f}, "
+               f"Spearman with held-out labels {summary['valid_spearman']:.3f} "
+               f"({summary['valid_windows']} held-out windows, T_H {summary['pred_horizon']})")

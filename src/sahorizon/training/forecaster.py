@@ -1,0 +1,169 @@
+"""Train the Spatial Attention forecaster on labelled demonstrations (``sahorizon train forecaster``).
+
+Samples: every step ``t`` of every demo, with ``x_t``, the *dataset* chunk
+``A_t = [a_t .. a_{t+T_H-1}]`` and the labels ``[Att_t .. Att_{t+T_H-1}]`` (both padded with the
+last frame at the episode's end, timeline.py). Validation: the data file's ``mask/valid`` demos;
+the figure reported is the Spearman correlation between forecast and label over every
+(window, offset) of the held-out demos. The checkpoint with the lowest held-out loss is kept.
+
+Run folder: the forecaster (``config.json``, ``model.safetensors``), ``log.jsonl`` and
+``state/`` for ``--resume``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from scipy.stats import spearmanr
+
+from sahorizon.attention.features import FeatureConfig, FeatureMap
+from sahorizon.attention.forecaster import Forecaster, ForecasterConfig
+from sahorizon.attention.labels import default_label_path, read_labels
+from sahorizon.data.hdf5 import DemoFile, Episode
+from sahorizon.data.normalizer import MinMaxNormalizer
+from sahorizon.data.rotation import actions_to_rot6d
+from sahorizon.training.state import STATE_JSON, load_train_state, save_train_state
+
+
+@dataclass(frozen=True)
+class ForecasterTrainConfig:
+    data: str
+    out: str
+    labels: str | None = None  # None: the sidecar beside the data
+    pred_horizon: int | None = None  # None: the task preset's (the policy's T_H)
+    seed: int = 0
+    steps: int = 3000
+    batch_size: int = 256
+    lr: float = 1e-3
+    weight_decay: float = 1e-4
+    warmup_steps: int = 100
+    d_model: int = 64
+    n_layers: int = 2
+    n_heads: int = 4
+    eval_every: int = 250
+    threads: int = 2
+
+    def __post_init__(self) -> None:
+        for name in ("steps", "batch_size", "d_model", "n_layers", "n_heads", "eval_every", "threads"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.pred_horizon is not None and self.pred_horizon < 1:
+            raise ValueError(f"pred_horizon must be >= 1, got {self.pred_horizon}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return json.loads(json.dumps(asdict(self)))
+
+
+@dataclass
+class Windows:
+    x: np.ndarray  # (N, D_x) features
+    actions: np.ndarray  # (N, T_H, 10) rot6d dataset chunks
+    labels: np.ndarray  # (N, T_H)
+
+
+def make_windows(episodes: list[Episode], labels: list[np.ndarray], features: FeatureMap, horizon: int) -> Windows:
+    xs, acts, ys = [], [], []
+    for ep, lab in zip(episodes, labels):
+        if len(lab) != ep.length:
+            raise ValueError(f"labels have {len(lab)} steps for a demo of {ep.length}")
+        idx = np.clip(np.arange(ep.length)[:, None] + np.arange(horizon)[None], 0, ep.length - 1)  # (T, T_H)
+        xs.append(features.episode(ep.obs))
+        acts.append(actions_to_rot6d(ep.actions)[idx])
+        ys.append(lab[idx])
+    return Windows(np.concatenate(xs), np.concatenate(acts), np.concatenate(ys))
+
+
+def forecast_spearman(model: Forecaster, w: Windows) -> float:
+    with torch.no_grad():
+        xn, an = model.inputs(w.x, w.actions)
+        pred = model(xn, an).numpy()
+    return float(spearmanr(pred.ravel(), w.labels.ravel()).statistic)
+
+
+def train_forecaster(cfg: ForecasterTrainConfig, resume: bool = False,
+                     progress: Callable[[int, float], None] | None = None) -> tuple[Forecaster, dict[str, float]]:
+    from sahorizon.training.policy import PRESETS  # task presets hold the policy's T_H
+
+    out = Path(cfg.out)
+    state = out / "state"
+    if state.exists() and not resume:
+        raise FileExistsError(f"{out} already holds a training state; pass --resume to continue it or choose another --out")
+    label_path = Path(cfg.labels) if cfg.labels else default_label_path(cfg.data)
+    feat_cfg = FeatureConfig()
+    with DemoFile(cfg.data, obs_keys=feat_cfg.keys) as f:
+        task = f.task
+        train_names, valid_names = f.split("train"), f.split("valid")
+        if not train_names or not valid_names:
+            raise ValueError(f"{cfg.data}: needs mask/train and mask/valid demos")
+        train_eps = [f.load(n) for n in train_names]
+        valid_eps = [f.load(n) for n in valid_names]
+    labels = read_labels(label_path, train_names + valid_names)
+    horizon = cfg.pred_horizon or (PRESETS[task].pred_horizon if task in PRESETS else 16)
+    features = FeatureMap.fit({k: np.concatenate([e.obs[k] for e in train_eps]) for k in feat_cfg.keys}, feat_cfg, task)
+    train = make_windows(train_eps, [labels[n] for n in train_names], features, horizon)
+    valid = make_windows(valid_eps, [labels[n] for n in valid_names], features, horizon)
+
+    frame_labels = np.concatenate([labels[n] for n in train_names])
+    eps = 0.01 * float(np.median(frame_labels)) + 1e-12
+    logs = np.log(frame_labels + eps)
+    stats = torch.tensor([logs.mean(), max(logs.std(), 1e-6), eps])
+    normalizer = MinMaxNormalizer.fit({"obs": train.x, "action": train.actions.reshape(-1, 10)},
+                                      min_range={"obs": features.min_range(), "action": 0.02})
+    torch.manual_seed(cfg.seed)
+    model = Forecaster(ForecasterConfig(features.dim, horizon, 10, cfg.d_model, cfg.n_layers, cfg.n_heads),
+                       features, normalizer, stats)
+    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    gen = torch.Generator().manual_seed(cfg.seed)
+
+    xt, at = model.inputs(train.x, train.actions)
+    yt = model.encode_targets(torch.as_tensor(train.labels, dtype=torch.float32))
+    xv, av = model.inputs(valid.x, valid.actions)
+    yv = model.encode_targets(torch.as_tensor(valid.labels, dtype=torch.float32))
+
+    out.mkdir(parents=True, exist_ok=True)
+    start, best = 0, {"valid_loss": math.inf}
+    if resume and (state / STATE_JSON).exists():
+        info = load_train_state(state, model, model, opt, gen)
+        if info["config"] != cfg.to_dict():
+            raise ValueError(f"{state}: saved state is of another configuration; use a new --out")
+        start, best = int(info["step"]), info["best"]
+    torch.set_num_threads(cfg.threads)
+    log = (out / "log.jsonl").open("a")
+    for step in range(start, cfg.steps):
+        lr = cfg.lr * min(1.0, (step + 1) / max(1, cfg.warmup_steps))
+        lr *= 0.5 * (1 + math.cos(math.pi * min(1.0, step / cfg.steps)))
+        for group in opt.param_groups:
+            group["lr"] = lr
+        idx = torch.randint(0, len(xt), (cfg.batch_size,), generator=gen)
+        model.train()
+        loss = torch.mean((model(xt[idx], at[idx]) - yt[idx]) ** 2)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        if progress is not None and step % 25 == 0:
+            progress(step, float(loss.detach()))
+        if (step + 1) % cfg.eval_every == 0 or step + 1 == cfg.steps:
+            model.eval()
+            with torch.no_grad():
+                valid_loss = float(torch.mean((model(xv, av) - yv) ** 2))
+            row = {"step": step + 1, "train_loss": float(loss.detach()), "valid_loss": valid_loss}
+            if valid_loss < best["valid_loss"]:
+                row["valid_spearman"] = forecast_spearman(model, valid)
+                best = {**row}
+                model.save(out)
+            log.write(json.dumps(row) + "\n")
+            log.flush()
+            save_train_state(state, model, model, opt, gen, {"step": step + 1, "best": best, "config": cfg.to_dict()})
+    log.close()
+    summary = {"valid_spearman": best.get("valid_spearman", float("nan")), "valid_loss": best["valid_loss"],
+               "best_step": best.get("step", 0), "train_windows": len(train.x), "valid_windows": len(valid.x),
+               "pred_horizon": horizon}
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return Forecaster.load(out), summary
