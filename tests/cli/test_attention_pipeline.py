@@ -27,6 +27,16 @@ def test_scores_label_forecast(lift_demos, make_env, tmp_path):
     r2 = runner.invoke(app, ["train", "scores", "--data", str(lift_demos), "--out", str(scores), "--steps", "30"])
     assert r2.exit_code == 2 and str(scores) in r2.output
 
+    r = runner.invoke(app, ["train", "policy", "--data", str(lift_demos), "--out", str(tmp_path / "pol"),
+                            "--steps", "5", "--batch-size", "8", "--down-dims", "16,32", "--warmup-steps", "1",
+                            "--threads", "1"])
+    assert r.exit_code == 0, r.output
+    r = runner.invoke(app, ["attention", "label", "--data", str(lift_demos), "--scores", str(scores),
+                            "--out", str(tmp_path / "policy.sa.hdf5"), "--expectation", "policy",
+                            "--policy", str(tmp_path / "pol" / "best"), "--n-samples", "2"])
+    assert r.exit_code == 0, r.output
+    with h5py.File(tmp_path / "policy.sa.hdf5") as h:
+        assert h.attrs["expectation"] == "policy" and h.attrs["n_samples"] == 2
     r = runner.invoke(app, ["attention", "label", "--data", str(lift_demos), "--scores", str(scores), "--out", str(labels)])
     assert r.exit_code == 0, r.output
     with DemoFile(lift_demos) as f:
@@ -45,6 +55,23 @@ def test_scores_label_forecast(lift_demos, make_env, tmp_path):
     r = runner.invoke(app, ["attention", "diagnose", "--data", str(lift_demos), "--scores", str(scores)])
     assert r.exit_code == 0, r.output
     assert "gain" in r.output and "robot0_eef_quat" in r.output and "grasp" in r.output
+    r = runner.invoke(app, ["attention", "diagnose", "--data", str(lift_demos), "--scores", str(scores), "--truth"])
+    assert r.exit_code == 0, r.output
+    assert "Spearman (labels, truth)" in r.output and "median label/truth, contact" in r.output
+
+    expert = tmp_path / "expert.sa.hdf5"
+    r = runner.invoke(app, ["attention", "label", "--data", str(lift_demos), "--scores", str(scores),
+                            "--source", "expert", "--out", str(expert)])
+    assert r.exit_code == 0, r.output
+    truth = read_labels(expert)
+    assert {k: len(v) for k, v in truth.items()} == lengths
+    for name, att in truth.items():
+        with DemoFile(lift_demos) as f:
+            closed = f.load(name).actions[:, -1] > 0
+        first_close = int(np.argmax(closed))
+        # the expert attends to the cube until it holds it, and is open loop afterwards
+        assert att[first_close - 1] > att[1]
+        assert np.all(att[first_close + 12:] == 0)
 
     r = runner.invoke(app, ["train", "forecaster", "--data", str(lift_demos), "--labels", str(labels),
                             "--out", str(fc), "--steps", "20", "--eval-every", "10", "--d-model", "16",
@@ -59,10 +86,6 @@ def test_scores_label_forecast(lift_demos, make_env, tmp_path):
     from sahorizon.evaluation.rollout import rollout
     from sahorizon.policies import load_policy
 
-    r = runner.invoke(app, ["train", "policy", "--data", str(lift_demos), "--out", str(tmp_path / "pol"),
-                            "--steps", "5", "--batch-size", "8", "--down-dims", "16,32", "--warmup-steps", "1",
-                            "--threads", "1"])
-    assert r.exit_code == 0, r.output
     policy = load_policy(tmp_path / "pol" / "best")
     result = rollout(make_env("lift"), policy, rule, seed=100000, max_steps=40)
     assert result.length == 40

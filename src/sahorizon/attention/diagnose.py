@@ -46,6 +46,8 @@ class Diagnosis:
     near_ratio: dict[str, float]  # "any", "grasp", "release" -> mean SA near / mean SA elsewhere
     demos: int
     steps: int
+    truth: dict[str, float] | None = None  # vs the expert's ground truth, where given
+
 
     def lines(self) -> list[str]:
         out = [f"held-out DSM loss per sigma (conditional vs unconditional; labels at sigma {self.label_sigma:g}):"]
@@ -59,10 +61,31 @@ class Diagnosis:
         out.append("mean SA near gripper decisions / elsewhere:")
         for name, ratio in self.near_ratio.items():
             out.append(f"  {name:<8} {ratio:.2f}")
+        if self.truth:
+            out.append("against the expert's ground truth (steps where it is > 0):")
+            for name, value in self.truth.items():
+                out.append(f"  {name:<34} {value:.3g}")
         return out
 
 
-def diagnose(model: ScoreModel, episodes: list[Episode], radius: int = 8) -> Diagnosis:
+def compare_with_truth(att: np.ndarray, truth: np.ndarray, kinds: np.ndarray) -> dict[str, float]:
+    """Spearman of labels vs truth, and the median label/truth ratio per expert phase kind."""
+    from scipy.stats import spearmanr
+
+    pos = truth > 0
+    out = {"Spearman (labels, truth)": float(spearmanr(att[pos], truth[pos]).statistic),
+           "truth near / elsewhere (grasp window)": float("nan")}
+    for kind in ("transit", "contact", "hold", "pause"):
+        m = pos & (kinds == kind)
+        if m.sum() >= 5:
+            out[f"median label/truth, {kind} ({int(m.sum())} steps)"] = float(np.median(att[m] / truth[m]))
+    out["share of steps with truth 0 (open loop)"] = float(np.mean(~pos))
+    return out
+
+
+def diagnose(model: ScoreModel, episodes: list[Episode], radius: int = 8,
+             truth: list[np.ndarray] | None = None, kinds: list[list[str]] | None = None) -> Diagnosis:
+    """``truth``/``kinds``: per episode, the expert's ground-truth SA ``(T,)`` and phase kinds."""
     grads, atts, masks = [], [], {"any": [], "grasp": [], "release": []}
     for ep in episodes:
         x, c = model.pairs(ep)
@@ -79,5 +102,11 @@ def diagnose(model: ScoreModel, episodes: list[Episode], radius: int = 8) -> Dia
         m = np.concatenate(parts)
         ratios[kind] = float(att[m].mean() / att[~m].mean()) if m.any() and (~m).any() else float("nan")
     r = model.estimator.report
-    return Diagnosis(r.label_sigma, r.heldout, group_shares(model.features.groups(), sq), ratios,
-                     len(episodes), len(att))
+    result = Diagnosis(r.label_sigma, r.heldout, group_shares(model.features.groups(), sq), ratios,
+                       len(episodes), len(att))
+    if truth is not None and kinds is not None:
+        t = np.concatenate(truth)
+        result.truth = compare_with_truth(att, t, np.concatenate([np.asarray(k) for k in kinds]))
+        near = np.concatenate(masks["grasp"])
+        result.truth["truth near / elsewhere (grasp window)"] = float(t[near].mean() / max(t[~near].mean(), 1e-12))
+    return result

@@ -115,26 +115,52 @@ def label_demos(data: str | Path, scores: str | Path, out: str | Path | None = N
     out = Path(out) if out is not None else default_label_path(data)
     if options.expectation == "policy" and policy is None:
         raise ValueError("expectation='policy' needs a policy checkpoint to sample actions from")
-    tmp = out.with_name(out.name + ".tmp")
-    with DemoFile(data, obs_keys=model.features.config.keys) as f, h5py.File(tmp, "w") as h:
-        grp = h.create_group("data")
+    labels: dict[str, np.ndarray] = {}
+    with DemoFile(data, obs_keys=model.features.config.keys) as f:
         names = f.demo_names
         for i, name in enumerate(names):
             episode = f.load(name)
             x, c = model.pairs(episode)
             if options.expectation == "dataset":
-                att = _attention(model, x, c, options.norm)
+                labels[name] = _attention(model, x, c, options.norm)
             else:
-                att = _policy_attention(model, policy, episode, x, options)
-            d = grp.create_dataset(f"{name}/{LABEL_KEY}", data=att.astype(np.float64))
-            d.attrs["num_samples"] = len(att)
+                labels[name] = _policy_attention(model, policy, episode, x, options)
             if progress is not None:
                 progress(i + 1, len(names))
-        h.attrs.update({"source": Path(data).name, "scores": str(scores), "label_sigma": model.estimator.label_sigma,
-                        "norm": options.norm, "expectation": options.expectation, "space": "normalized",
-                        "n_samples": options.n_samples if options.expectation == "policy" else 1})
+    attrs = {"source": Path(data).name, "scores": str(scores), "label_sigma": model.estimator.label_sigma,
+             "norm": options.norm, "expectation": options.expectation, "space": "normalized",
+             "n_samples": options.n_samples if options.expectation == "policy" else 1}
+    return write_labels(out, labels, attrs)
+
+
+def write_labels(out: str | Path, labels: dict[str, np.ndarray], attrs: dict[str, Any]) -> Path:
+    """Write ``{demo: (T,)}`` and file attributes to a sidecar, atomically (temporary + rename)."""
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(out.name + ".tmp")
+    with h5py.File(tmp, "w") as h:
+        grp = h.create_group("data")
+        for name, att in labels.items():
+            d = grp.create_dataset(f"{name}/{LABEL_KEY}", data=np.asarray(att, dtype=np.float64))
+            d.attrs["num_samples"] = len(att)
+        h.attrs.update(attrs)
     tmp.replace(out)
     return out
+
+
+def object_position_scale(model: ScoreModel) -> np.ndarray:
+    """``(3,)`` raw size of one normalised unit of ``o_t``'s object position (``object[0:3]``)."""
+    fm = model.features
+    col = 0
+    for key, dim in fm.dims:
+        if key == "object":
+            break
+        col += dim
+    else:
+        raise KeyError("the score model's features do not include the 'object' observation")
+    cols = col + fm.frame_dim * (fm.config.obs_horizon - 1) + np.arange(3)  # in the current frame
+    lo, hi = (b.numpy() for b in model.estimator.normalizer.bounds("obs"))
+    return (hi[cols] - lo[cols]) / 2.0
 
 
 def _attention(model: ScoreModel, x: np.ndarray, c: np.ndarray, norm: str) -> np.ndarray:

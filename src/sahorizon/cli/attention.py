@@ -22,9 +22,24 @@ def label(
     policy: Annotated[Path | None, typer.Option(help="Policy checkpoint for --expectation policy.")] = None,
     n_samples: Annotated[int, typer.Option(help="Policy samples per step for --expectation policy.")] = 8,
     seed: Annotated[int, typer.Option(help="Seed of the policy samples.")] = 0,
+    source: Annotated[str, typer.Option(help="'scores': the estimator; 'expert': the scripted expert's ground "
+                                        "truth in the score model's space (lift, can; replays each demo).")] = "scores",
 ) -> None:
     """Write SA for every demo step (in the score model's normalised feature space) to a sidecar file."""
     from sahorizon.attention.labels import LabelOptions, label_demos
+
+    if source not in ("scores", "expert"):
+        raise typer.BadParameter(f"--source must be 'scores' or 'expert', got {source!r}")
+    if source == "expert":
+        from sahorizon.experts.truth import expert_labels
+
+        try:
+            path, _ = expert_labels(data, scores, out, norm)
+        except (FileNotFoundError, KeyError, ValueError) as err:
+            typer.echo(f"error: {err}", err=True)
+            raise typer.Exit(2) from None
+        typer.echo(f"wrote {path}")
+        return
 
     try:
         options = LabelOptions(norm, expectation, n_samples, seed)
@@ -75,6 +90,8 @@ def diagnose(
     scores: Annotated[Path, typer.Option(help="Score-model folder from `sahorizon train scores`.")],
     radius: Annotated[int, typer.Option(help="Steps around a gripper command change that count as 'near'.")] = 8,
     split: Annotated[str, typer.Option(help="Which mask's demos to diagnose.")] = "valid",
+    truth: Annotated[bool, typer.Option("--truth", help="Also compare with the scripted expert's ground-truth SA "
+                                        "(replays each demo's seed; lift and can).")] = False,
 ) -> None:
     """Print the held-out gain per σ, SA's share per feature group and SA near gripper decisions."""
     from sahorizon.attention.diagnose import diagnose as run
@@ -87,7 +104,19 @@ def diagnose(
             episodes = [f.load(n) for n in f.split(split)]
         if not episodes:
             raise ValueError(f"{data}: mask/{split} lists no demos")
-        result = run(model, episodes, radius)
+        true_att = kinds = None
+        if truth:
+            from sahorizon.experts.truth import expert_labels
+
+            with DemoFile(data) as f:
+                names = f.split(split)
+            path, traces = expert_labels(data, scores, out=Path(str(scores)) / f"truth_{split}.sa.hdf5", demos=names)
+            from sahorizon.attention.labels import read_labels
+
+            found = read_labels(path, names)
+            true_att = [found[n] for n in names]
+            kinds = [[step.kind for step in traces[n]] for n in names]
+        result = run(model, episodes, radius, true_att, kinds)
     except (FileNotFoundError, KeyError, ValueError) as err:
         typer.echo(f"error: {err}", err=True)
         raise typer.Exit(2) from None

@@ -118,6 +118,23 @@ def hand_for_object(obj_in_hand: Pose, obj_goal: Pose) -> Pose:
     return Pose(obj_goal.pos - rot.apply(obj_in_hand.pos), rot)
 
 
+@dataclass(frozen=True)
+class TraceStep:
+    """What the expert's mean action at one step depends on (for the ground-truth SA).
+
+    ``weight``: ∂(commanded position) / ∂(observed object position), a multiple of the identity:
+    ``(1 − s)·w_start + s·w_goal`` along a segment whose end poses follow the object with weights
+    ``w`` (1 for poses planned from the object's position before it is grasped, 0 otherwise).
+    ``pos_std`` ``(3,)``: std of the commanded position around that mean, given the observation
+    and the phase: the goal's and start's random offsets, the via-point and the jitter.
+    """
+
+    kind: str  # "transit", "contact", "hold", "pause"
+    s: float  # progress along the segment, 1 while holding
+    weight: float
+    pos_std: tuple[float, float, float]
+
+
 @dataclass
 class Motion:
     """Moves the gripper site from its current target to ``goal`` with a phase's variability."""
@@ -141,7 +158,8 @@ class Motion:
         s = np.linspace(0.0, 1.0, steps + 1)[1:]
         s = 10 * s**3 - 15 * s**4 + 6 * s**5  # min-jerk: people accelerate smoothly
         path = start.pos[None] + s[:, None] * (goal.pos - start.pos)[None]
-        if kind == "transit" and via and dist > 0.03:
+        bent = kind == "transit" and via and dist > 0.03
+        if bent:
             # Bend through a random via-point (a bump peaking mid-segment, zero at both ends).
             offset = self.rng.normal(0.0, n.transit_via_std, 3)
             offset[2] = abs(offset[2])  # bend over obstacles, never dip into them
@@ -149,9 +167,15 @@ class Motion:
         path = path + self.rng.normal(0.0, jitter, path.shape) * np.sin(np.pi * s)[:, None]
         rots = Slerp([0.0, 1.0], Rotation.concatenate([start.rot, goal.rot]))(s)
         actions = [np.concatenate([p, r.as_rotvec(), [gripper]]) for p, r in zip(path, rots)]
+        settle = 0
         if kind == "contact":
-            actions += [goal.action(gripper)] * int(self.rng.integers(n.contact_settle_steps[0],
-                                                                     n.contact_settle_steps[1] + 1))
+            settle = int(self.rng.integers(n.contact_settle_steps[0], n.contact_settle_steps[1] + 1))
+            actions += [goal.action(gripper)] * settle
+        # for the expert's trace (no extra draws): progress per action, and the spread that the
+        # via-point and the jitter add around the straight min-jerk path
+        bump = np.sin(np.pi * s)
+        spread = np.sqrt((n.transit_via_std**2 if bent else 0.0) + jitter**2) * bump
+        self.last_profile = (np.r_[s, np.ones(settle)], np.r_[spread, np.zeros(settle)])
         return actions
 
     def pause(self, pose: Pose, gripper: float) -> list[np.ndarray]:
@@ -186,18 +210,51 @@ class Expert:
     def actions(self, env: RobosuiteEnv, obs: Obs, rng: np.random.Generator) -> Iterator[np.ndarray]:
         self.motion = Motion(rng, self.noise)
         self.target = site_pose(obs)
+        self.trace: list[TraceStep] = []
+        self._target_weight, self._target_noise = 0.0, {}
+        self.grasped = False
         for chunk in self.phases(env, rng):
             yield from chunk
 
-    def move(self, goal: Pose, gripper: float, kind: Kind, **kw) -> list[np.ndarray]:
-        """Pause-or-not then a segment from the current target to ``goal``."""
+    def move(self, goal: Pose, gripper: float, kind: Kind, follows_object: bool = False,
+             goal_noise: dict[str, np.ndarray] | None = None, **kw) -> list[np.ndarray]:
+        """Pause-or-not then a segment from the current target to ``goal``.
+
+        ``follows_object``: ``goal`` was computed from the object's observed position (before a
+        grasp); ``goal_noise``: the independent random offsets in ``goal``, by name, with their
+        std ``(3,)``. A draw shared by two poses (the grasp offset is in both the approach and the
+        grasp pose) keeps its name, so its spread along the segment is not double counted. Both
+        only feed :attr:`trace`; the actions do not depend on them.
+        """
         out = self.motion.pause(self.target, gripper) if kind == "transit" else []
+        self._trace_hold(len(out), "pause")
         out += self.motion.segment(self.target, goal, gripper, kind, **kw)
+        w_goal = 1.0 if follows_object and not self.grasped else 0.0
+        w_start = self._target_weight if not self.grasped else 0.0
+        noise_goal = {k: np.asarray(v, dtype=float) for k, v in (goal_noise or {}).items()}
+        noise_start = self._target_noise
+        for s, spread in zip(*self.motion.last_profile):
+            var = spread**2 * np.ones(3)
+            for name in set(noise_start) | set(noise_goal):
+                std = noise_start.get(name, noise_goal.get(name))
+                coef = (1 - s) * (name in noise_start) + s * (name in noise_goal)
+                var = var + (coef * std) ** 2
+            self.trace.append(TraceStep(kind, float(s), (1 - s) * w_start + s * w_goal, tuple(np.sqrt(var))))
         self.target = goal
+        self._target_weight, self._target_noise = w_goal, noise_goal
         return out
 
     def grip(self, gripper: float, steps: int = 10) -> list[np.ndarray]:
-        return self.motion.hold(self.target, gripper, steps)
+        out = self.motion.hold(self.target, gripper, steps)
+        self._trace_hold(steps, "hold")
+        if gripper == GRIPPER_CLOSED:
+            self.grasped = True  # the object now moves with the hand: later plans ignore its pose
+        return out
+
+    def _trace_hold(self, steps: int, kind: str) -> None:
+        weight = self._target_weight if not self.grasped else 0.0
+        var = sum((v**2 for v in self._target_noise.values()), np.zeros(3))
+        self.trace += [TraceStep(kind, 1.0, weight, tuple(np.sqrt(var)))] * steps
 
     def phases(self, env: RobosuiteEnv, rng: np.random.Generator) -> Iterator[list[np.ndarray]]:
         raise NotImplementedError
