@@ -111,7 +111,7 @@ class Forecaster(nn.Module):
         chunk = np.asarray(chunk, dtype=np.float64)
         if chunk.ndim != 3 or chunk.shape[1:] != (self.config.pred_horizon, 7):
             raise ValueError(f"chunk must have shape (B, {self.config.pred_horizon}, 7), got {chunk.shape}")
-        with torch.no_grad():
+        with torch.inference_mode():  # lighter than no_grad: this runs once per chunk at run time
             xn, an = self.inputs(x, actions_to_rot6d(chunk))
             return self.decode_targets(self(xn, an)).double().numpy()
 

@@ -83,6 +83,11 @@ def default_label_path(data: str | Path) -> Path:
     return data.with_name(data.stem + ".sa.hdf5")
 
 
+def expert_label_path(data: str | Path) -> Path:
+    """Where ``attention label --source expert`` writes by default: ``data/lift.sa.expert.hdf5``."""
+    return default_label_path(data).with_suffix(".expert.hdf5")
+
+
 @dataclass(frozen=True)
 class LabelOptions:
     """``norm``: "squared" (the paper's, default) or "plain"; ``expectation``: "dataset" (the

@@ -33,11 +33,14 @@ def label(
     if source == "expert":
         from sahorizon.experts.truth import expert_labels
 
+        bar = tqdm(desc="replay expert", unit="demo")
         try:
-            path, _ = expert_labels(data, scores, out, norm)
+            path, _ = expert_labels(data, scores, out, norm, progress=lambda done, total: _advance(bar, done, total))
         except (FileNotFoundError, KeyError, ValueError) as err:
             typer.echo(f"error: {err}", err=True)
             raise typer.Exit(2) from None
+        finally:
+            bar.close()
         typer.echo(f"wrote {path}")
         return
 
@@ -51,19 +54,19 @@ def label(
 
         chunk_policy = load_policy(policy)
     bar = tqdm(desc="label", unit="demo")
-
-    def progress(done: int, total: int) -> None:
-        bar.total = total
-        bar.update(done - bar.n)
-
     try:
-        path = label_demos(data, scores, out, options, chunk_policy, progress)
+        path = label_demos(data, scores, out, options, chunk_policy, lambda done, total: _advance(bar, done, total))
     except (FileNotFoundError, KeyError, ValueError) as err:
         typer.echo(f"error: {err}", err=True)
         raise typer.Exit(2) from None
     finally:
         bar.close()
     typer.echo(f"wrote {path}")
+
+
+def _advance(bar: tqdm, done: int, total: int) -> None:
+    bar.total = total
+    bar.update(done - bar.n)
 
 
 @app.command("plot")

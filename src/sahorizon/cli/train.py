@@ -19,7 +19,8 @@ def policy(
     seed: Annotated[int, typer.Option(help="Training seed (weights, batches, noise).")] = 0,
     steps: Annotated[int | None, typer.Option(help="Gradient steps (default: task preset; lift 3000).")] = None,
     batch_size: Annotated[int, typer.Option(help="Batch size.")] = 256,
-    lr: Annotated[float, typer.Option(help="Peak AdamW learning rate (warm-up, then cosine).")] = 1e-4,
+    lr: Annotated[float, typer.Option(help="Peak AdamW learning rate (warm-up, then cosine); DP uses 1e-4, "
+                                            "too slow for a CPU budget of a few thousand steps (README).")] = 5e-4,
     warmup_steps: Annotated[int, typer.Option(help="Linear warm-up steps.")] = 200,
     pred_horizon: Annotated[int | None, typer.Option(help="T_H (default: 32 lift/can, 64 square/tool_hang).")] = None,
     down_dims: Annotated[str, typer.Option(help="UNet widths, comma-separated; 'paper' = 256,512,1024.")] = "64,128,256",

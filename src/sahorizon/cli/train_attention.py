@@ -69,7 +69,8 @@ def scores(
 def forecaster(
     data: Annotated[Path, typer.Option(help="Demonstrations; mask/train for training, mask/valid for validation.")],
     out: Annotated[Path, typer.Option(help="Forecaster folder (config.json, model.safetensors, log.jsonl, state/).")],
-    labels: Annotated[Path | None, typer.Option(help="SA label file (default: the sidecar beside DATA, <stem>.sa.hdf5).")] = None,
+    labels: Annotated[str | None, typer.Option(help="SA label file (default: the sidecar beside DATA, <stem>.sa.hdf5); "
+                                               "'expert': the expert's ground truth (<stem>.sa.expert.hdf5).")] = None,
     pred_horizon: Annotated[int | None, typer.Option(help="T_H (default: the task preset, as the policy's).")] = None,
     steps: Annotated[int, typer.Option(help="Gradient steps.")] = 3000,
     batch_size: Annotated[int, typer.Option(help="Batch size.")] = 256,
@@ -85,7 +86,7 @@ def forecaster(
     from sahorizon.training.forecaster import ForecasterTrainConfig, train_forecaster
 
     try:
-        cfg = ForecasterTrainConfig(str(data), str(out), str(labels) if labels else None, pred_horizon, seed, steps,
+        cfg = ForecasterTrainConfig(str(data), str(out), labels, pred_horizon, seed, steps,
                                     batch_size, lr, d_model=d_model, n_layers=n_layers, eval_every=eval_every,
                                     threads=threads)
     except ValueError as err:

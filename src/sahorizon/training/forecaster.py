@@ -25,7 +25,7 @@ from scipy.stats import spearmanr
 
 from sahorizon.attention.features import FeatureConfig, FeatureMap
 from sahorizon.attention.forecaster import Forecaster, ForecasterConfig
-from sahorizon.attention.labels import default_label_path, read_labels
+from sahorizon.attention.labels import default_label_path, expert_label_path, read_labels
 from sahorizon.data.hdf5 import DemoFile, Episode
 from sahorizon.data.normalizer import MinMaxNormalizer
 from sahorizon.data.rotation import actions_to_rot6d
@@ -36,7 +36,7 @@ from sahorizon.training.state import STATE_JSON, load_train_state, save_train_st
 class ForecasterTrainConfig:
     data: str
     out: str
-    labels: str | None = None  # None: the sidecar beside the data
+    labels: str | None = None  # None: the sidecar beside the data; "expert": its ground-truth sibling
     pred_horizon: int | None = None  # None: the task preset's (the policy's T_H)
     seed: int = 0
     steps: int = 3000
@@ -96,6 +96,8 @@ def train_forecaster(cfg: ForecasterTrainConfig, resume: bool = False,
     if state.exists() and not resume:
         raise FileExistsError(f"{out} already holds a training state; pass --resume to continue it or choose another --out")
     label_path = Path(cfg.labels) if cfg.labels else default_label_path(cfg.data)
+    if cfg.labels == "expert":  # written by `sahorizon attention label --source expert`
+        label_path = expert_label_path(cfg.data)
     feat_cfg = FeatureConfig()
     with DemoFile(cfg.data, obs_keys=feat_cfg.keys) as f:
         task = f.task

@@ -61,7 +61,7 @@ class TrainConfig:
     seed: int = 0
     steps: int | None = None  # None: the task preset's
     batch_size: int = 256
-    lr: float = 1e-4
+    lr: float = 5e-4  # DP uses 1e-4 over thousands of epochs; 5e-4 converges in the CPU budget (README)
     weight_decay: float = 1e-6
     warmup_steps: int = 200
     pred_horizon: int | None = None  # None: the task preset's
