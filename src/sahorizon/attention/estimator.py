@@ -37,6 +37,7 @@ from safetensors.torch import load_file, save_file
 from sahorizon.attention.score import ScoreNet, ScoreNetConfig
 from sahorizon.data.normalizer import MinMaxNormalizer
 from sahorizon.policies._config import check_fields
+from sahorizon.training.schedule import warmup_cosine
 from sahorizon.training.state import STATE_JSON, load_train_state, save_train_state
 
 CONFIG_FILE = "config.json"
@@ -216,7 +217,7 @@ class SpatialAttentionEstimator:
         with _threads(config.threads):
             for step in range(start, config.steps):
                 for group in opt.param_groups:
-                    group["lr"] = _lr(step, config)
+                    group["lr"] = warmup_cosine(step, config.lr, config.warmup_steps, config.steps)
                 idx = torch.randint(0, len(x_train), (config.batch_size,), generator=gen)
                 sigma = net.sample_sigma(config.batch_size, gen)
                 noise = torch.randn(config.batch_size, net_cfg.obs_dim, generator=gen)
@@ -357,13 +358,6 @@ def _choose_sigma(rows: list[HeldoutRow], config: EstimatorConfig) -> tuple[floa
             return row.sigma, "held-out gain"
     best = max(rows, key=lambda r: r.gain)
     return best.sigma, "fallback: largest gain (no σ helped)"
-
-
-def _lr(step: int, config: EstimatorConfig) -> float:
-    if step < config.warmup_steps:
-        return config.lr * (step + 1) / config.warmup_steps
-    progress = (step - config.warmup_steps) / max(1, config.steps - config.warmup_steps)
-    return config.lr * 0.5 * (1.0 + math.cos(math.pi * min(1.0, progress)))
 
 
 def _check_pairs(obs: np.ndarray, actions: np.ndarray, obs_dim: int | None = None,

@@ -18,7 +18,6 @@ peek at the test episodes. (The paper selects on its evaluation episodes; we do 
 from __future__ import annotations
 
 import json
-import math
 import shutil
 import time
 from collections.abc import Callable
@@ -36,6 +35,7 @@ from sahorizon.policies import DiffusionPolicy, save_policy
 from sahorizon.policies.diffusion import DiffusionPolicyConfig
 from sahorizon.policies.unet import UNetConfig
 from sahorizon.training.ema import EMA
+from sahorizon.training.schedule import warmup_cosine
 from sahorizon.training.state import load_train_state, save_train_state
 
 
@@ -110,10 +110,7 @@ class TrainConfig:
 
 def lr_at(step: int, cfg: TrainConfig, total: int) -> float:
     """Linear warm-up then cosine decay to 0 (stateless, so a resume needs no scheduler state)."""
-    if step < cfg.warmup_steps:
-        return cfg.lr * (step + 1) / cfg.warmup_steps
-    progress = (step - cfg.warmup_steps) / max(1, total - cfg.warmup_steps)
-    return cfg.lr * 0.5 * (1.0 + math.cos(math.pi * min(1.0, progress)))
+    return warmup_cosine(step, cfg.lr, cfg.warmup_steps, total)
 
 
 @dataclass
