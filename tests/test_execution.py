@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from sahorizon.data.normalizer import MinMaxNormalizer
-from sahorizon.execution import ChunkExecutor, FixedHorizon, HorizonDecision
+from sahorizon.execution import ChunkExecutor, FixedHorizon, HorizonDecision, RandomHorizon
 from sahorizon.horizon import SAHorizon, sa_horizon
 from sahorizon.policies import DiffusionPolicy
 from sahorizon.policies.diffusion import DiffusionPolicyConfig
@@ -47,7 +47,8 @@ def _forecaster():
 
 FORECASTER = _forecaster()
 RULES = [FixedHorizon(1), FixedHorizon(3), FixedHorizon(T_H),
-         SAHorizon(FORECASTER, c_att=0.0), SAHorizon(FORECASTER, c_att=3.0), SAHorizon(FORECASTER, c_att=1e9)]
+         SAHorizon(FORECASTER, c_att=0.0), SAHorizon(FORECASTER, c_att=3.0), SAHorizon(FORECASTER, c_att=1e9),
+         RandomHorizon((1, 2, 8)), RandomHorizon((T_H,), seed=4)]
 
 
 @pytest.mark.parametrize("rule", RULES, ids=repr)
@@ -73,6 +74,21 @@ def test_sa_rule_applies_eq21_to_its_forecast():
         assert decision.exec_horizon == sa_horizon(rule.forecast(chunk, history), c_att)
     assert SAHorizon(FORECASTER, c_att=0.0).decide(chunk, history).exec_horizon == 1
     assert SAHorizon(FORECASTER, c_att=1e9).decide(chunk, history).exec_horizon == T_H
+
+
+def test_random_rule_draws_its_values_evenly_and_reproducibly():
+    rng = np.random.default_rng(5)
+    rule = RandomHorizon((2, 4, 7))
+    chunks = [rng.normal(size=(T_H, 7)) for _ in range(600)]
+    draws = [rule.decide(c, {}).exec_horizon for c in chunks]
+    assert set(draws) == {2, 4, 7}
+    assert abs(np.mean(draws) - rule.mean) < 0.6  # sd 2 / sqrt(600) = 0.08
+    assert draws == [rule.decide(c, {}).exec_horizon for c in chunks]
+    assert draws != [RandomHorizon((2, 4, 7), seed=1).decide(c, {}).exec_horizon for c in chunks]
+    with pytest.raises(ValueError, match="exceeds"):
+        RandomHorizon((T_H + 1,)).decide(chunks[0], {})
+    with pytest.raises(ValueError, match="non-empty"):
+        RandomHorizon(())
 
 
 @pytest.mark.parametrize("t_a", [1, 3, T_H])

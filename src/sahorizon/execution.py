@@ -9,6 +9,7 @@ again at ``t + T_a``.
 
 from __future__ import annotations
 
+import hashlib
 import time
 from collections import deque
 from collections.abc import Mapping
@@ -49,6 +50,35 @@ class FixedHorizon:
         if self.exec_horizon > len(chunk):
             raise ValueError(f"exec_horizon {self.exec_horizon} exceeds the chunk length {len(chunk)}")
         return HorizonDecision(self.exec_horizon)
+
+
+@dataclass(frozen=True)
+class RandomHorizon:
+    """The control for *where* SA shortens chunks: T_a drawn independently per chunk from
+    ``values`` (e.g. the T_a an SA run chose, so mean and spread match), uniformly.
+
+    Stateless: the draw is seeded by ``seed`` and the chunk's bytes, so a seeded episode (whose
+    chunks are sampled from its own generator) gets the same horizons every time.
+    """
+
+    values: tuple[int, ...]
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "values", tuple(int(v) for v in self.values))
+        if not self.values or min(self.values) < 1:
+            raise ValueError(f"values must be a non-empty sequence of horizons >= 1, got {self.values}")
+
+    @property
+    def mean(self) -> float:
+        return float(np.mean(self.values))
+
+    def decide(self, chunk: np.ndarray, obs_history: Mapping[str, np.ndarray]) -> HorizonDecision:
+        if max(self.values) > len(chunk):
+            raise ValueError(f"horizon {max(self.values)} exceeds the chunk length {len(chunk)}")
+        digest = hashlib.blake2b(np.ascontiguousarray(chunk, dtype=np.float64).tobytes(), digest_size=8).digest()
+        rng = np.random.default_rng([self.seed, int.from_bytes(digest, "little")])
+        return HorizonDecision(self.values[int(rng.integers(len(self.values)))])
 
 
 @dataclass(frozen=True)

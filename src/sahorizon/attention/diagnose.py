@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sahorizon.attention.features import group_shares
-from sahorizon.attention.labels import ScoreModel
+from sahorizon.attention.labels import CrossFitScores, ScoreModel
 from sahorizon.data.hdf5 import Episode
 
 
@@ -47,7 +47,7 @@ class Diagnosis:
     demos: int
     steps: int
     truth: dict[str, float] | None = None  # vs the expert's ground truth, where given
-
+    fold_gains: list[float] | None = None  # cross-fitted: each fold's held-out gain at the label σ
 
     def lines(self) -> list[str]:
         out = [f"held-out DSM loss per sigma (conditional vs unconditional; labels at sigma {self.label_sigma:g}):"]
@@ -55,6 +55,9 @@ class Diagnosis:
             mark = "  <- labels" if np.isclose(r.sigma, self.label_sigma) else ""
             out.append(f"  sigma {r.sigma:6.3f}: cond {r.conditional:.4f}  uncond {r.unconditional:.4f}  "
                        f"gain {r.gain:+.2%} (± {r.gain_stderr:.2%}){mark}")
+        if self.fold_gains:
+            gains = ", ".join(f"{g:+.2%}" for g in self.fold_gains)
+            out.append(f"  (fold 0 above; held-out gain at the label sigma per fold: {gains})")
         out.append(f"SA share per feature group ({self.demos} held-out demos, {self.steps} steps):")
         for name, share in sorted(self.shares.items(), key=lambda kv: -kv[1]):
             out.append(f"  {name:<34} {share:6.1%}")
@@ -83,11 +86,13 @@ def compare_with_truth(att: np.ndarray, truth: np.ndarray, kinds: np.ndarray) ->
     return out
 
 
-def diagnose(model: ScoreModel, episodes: list[Episode], radius: int = 8,
+def diagnose(models: ScoreModel | CrossFitScores, episodes: list[Episode], names: list[str], radius: int = 8,
              truth: list[np.ndarray] | None = None, kinds: list[list[str]] | None = None) -> Diagnosis:
-    """``truth``/``kinds``: per episode, the expert's ground-truth SA ``(T,)`` and phase kinds."""
+    """``names``: the episodes' demo names (each is read by the model of its fold when cross-fitted);
+    ``truth``/``kinds``: per episode, the expert's ground-truth SA ``(T,)`` and phase kinds."""
     grads, atts, masks = [], [], {"any": [], "grasp": [], "release": []}
-    for ep in episodes:
+    for name, ep in zip(names, episodes, strict=True):
+        model = models.for_demo(name)
         x, c = model.pairs(ep)
         g = model.estimator.log_prob_gradient(x, c, space="normalized")  # (T, D_x)
         grads.append(g**2)
@@ -101,12 +106,19 @@ def diagnose(model: ScoreModel, episodes: list[Episode], radius: int = 8,
     for kind, parts in masks.items():
         m = np.concatenate(parts)
         ratios[kind] = float(att[m].mean() / att[~m].mean()) if m.any() and (~m).any() else float("nan")
-    r = model.estimator.report
-    result = Diagnosis(r.label_sigma, r.heldout, group_shares(model.features.groups(), sq), ratios,
+    r = models.estimator.report
+    result = Diagnosis(r.label_sigma, r.heldout, group_shares(models.features.groups(), sq), ratios,
                        len(episodes), len(att))
+    if isinstance(models, CrossFitScores):
+        result.fold_gains = [_gain_at(m.estimator.report, r.label_sigma) for m in models.models]
     if truth is not None and kinds is not None:
         t = np.concatenate(truth)
         result.truth = compare_with_truth(att, t, np.concatenate([np.asarray(k) for k in kinds]))
         near = np.concatenate(masks["grasp"])
         result.truth["truth near / elsewhere (grasp window)"] = float(t[near].mean() / max(t[~near].mean(), 1e-12))
     return result
+
+
+def _gain_at(report, sigma: float) -> float:
+    rows = [row for row in report.heldout if np.isclose(row.sigma, sigma)]
+    return rows[0].gain if rows else float("nan")

@@ -165,6 +165,7 @@ class SpatialAttentionEstimator:
         progress: Callable[[int, float], None] | None = None,
         state_dir: str | Path | None = None,
         save_every: int = 500,
+        normalizer: MinMaxNormalizer | None = None,
     ) -> SpatialAttentionEstimator:
         """Train on pairs ``obs`` ``(N, D_o)``, ``actions`` ``(N, D_a)`` (raw units).
 
@@ -172,7 +173,9 @@ class SpatialAttentionEstimator:
         rows of held-out *episodes*; by default a random ``valid_fraction`` of rows). The final
         estimator keeps the EMA weights. ``progress(step, loss)`` is called every 50 steps.
         With ``state_dir``, the training state is saved there every ``save_every`` steps and a
-        later call with the same arguments resumes from the last save exactly.
+        later call with the same arguments resumes from the last save exactly. ``normalizer``
+        (fitted elsewhere, with ``obs`` and ``action`` parts) replaces the one fitted on the
+        training rows, so that several fits share one normalised space (cross-fitting).
         """
         config = config or EstimatorConfig()
         obs, actions = _check_pairs(obs, actions)
@@ -185,10 +188,13 @@ class SpatialAttentionEstimator:
         if valid.shape != (n,) or valid.all() or not valid.any():
             raise ValueError(f"valid must be a (N={n},) bool mask with both training and held-out rows")
 
-        normalizer = MinMaxNormalizer.fit(
-            {"obs": obs[~valid], "action": actions[~valid]},
-            min_range={"obs": np.asarray(config.obs_min_range), "action": np.asarray(config.action_min_range)},
-        )
+        if normalizer is None:
+            normalizer = MinMaxNormalizer.fit(
+                {"obs": obs[~valid], "action": actions[~valid]},
+                min_range={"obs": np.asarray(config.obs_min_range), "action": np.asarray(config.action_min_range)},
+            )
+        elif normalizer.dims != {"obs": obs.shape[1], "action": actions.shape[1]}:
+            raise ValueError(f"normalizer widths {normalizer.dims} do not fit obs {obs.shape[1]} / actions {actions.shape[1]}")
         x = normalizer.normalize("obs", torch.from_numpy(obs).float())  # (N, D_o)
         c = normalizer.normalize("action", torch.from_numpy(actions).float())  # (N, D_a)
         x_train, c_train = x[torch.from_numpy(~valid)], c[torch.from_numpy(~valid)]

@@ -37,6 +37,7 @@ from sahorizon.data.hdf5 import DemoFile, Episode
 from sahorizon.data.rotation import actions_to_rot6d
 
 FEATURES_FILE = "features.json"
+CROSSFIT_FILE = "crossfit.json"
 LABEL_KEY = "spatial_attention"
 
 
@@ -52,6 +53,10 @@ class ScoreModel:
     def pairs(self, episode: Episode) -> tuple[np.ndarray, np.ndarray]:
         """One episode -> ``x`` ``(T, D_x)``, ``c`` ``(T, window * 10)``."""
         return episode_pairs(episode, self.features, self.window)
+
+    def for_demo(self, name: str) -> ScoreModel:
+        """The model that labels demo ``name``: this one (see :class:`CrossFitScores`)."""
+        return self
 
     def save(self, directory: str | Path) -> Path:
         directory = Path(directory)
@@ -70,6 +75,50 @@ class ScoreModel:
         features = FeatureMap.from_dict(meta.pop("features"))
         window = int(meta.pop("window"))
         return cls(SpatialAttentionEstimator.load(directory), features, window, meta)
+
+
+@dataclass
+class CrossFitScores:
+    """K score models of one normalised space; demo ``name`` is labelled by the model of its fold,
+    which did not train on it (``sahorizon train scores --folds K``). ``features``, ``window``
+    and ``estimator`` (fold 0's: the normaliser and σ are shared) stand for the whole set."""
+
+    models: list[ScoreModel]
+    fold_of: dict[str, int]
+    info: dict[str, Any]
+
+    @property
+    def features(self) -> FeatureMap:
+        return self.models[0].features
+
+    @property
+    def window(self) -> int:
+        return self.models[0].window
+
+    @property
+    def estimator(self) -> SpatialAttentionEstimator:
+        return self.models[0].estimator
+
+    def for_demo(self, name: str) -> ScoreModel:
+        if name not in self.fold_of:
+            raise KeyError(f"demo {name!r} is in no fold of these cross-fitted score models "
+                           f"(they were trained on {self.info.get('data')})")
+        return self.models[self.fold_of[name]]
+
+    @classmethod
+    def load(cls, directory: str | Path) -> CrossFitScores:
+        directory = Path(directory)
+        meta = json.loads((directory / CROSSFIT_FILE).read_text())
+        models = [ScoreModel.load(directory / f"fold_{k}") for k in range(int(meta["folds"]))]
+        return cls(models, {k: int(v) for k, v in meta["fold_of"].items()}, meta)
+
+
+def load_scores(directory: str | Path) -> ScoreModel | CrossFitScores:
+    """A score-model folder from ``sahorizon train scores``, single or cross-fitted (``--folds``)."""
+    directory = Path(directory)
+    if (directory / CROSSFIT_FILE).is_file():
+        return CrossFitScores.load(directory)
+    return ScoreModel.load(directory)
 
 
 def episode_pairs(episode: Episode, features: FeatureMap, window: int) -> tuple[np.ndarray, np.ndarray]:
@@ -116,15 +165,16 @@ def label_demos(data: str | Path, scores: str | Path, out: str | Path | None = N
     ``policy`` (a ``ChunkPolicy``) is needed for ``expectation="policy"``.
     """
     options = options or LabelOptions()
-    model = ScoreModel.load(scores)
+    models = load_scores(scores)
     out = Path(out) if out is not None else default_label_path(data)
     if options.expectation == "policy" and policy is None:
         raise ValueError("expectation='policy' needs a policy checkpoint to sample actions from")
     labels: dict[str, np.ndarray] = {}
-    with DemoFile(data, obs_keys=model.features.config.keys) as f:
+    with DemoFile(data, obs_keys=models.features.config.keys) as f:
         names = f.demo_names
         for i, name in enumerate(names):
             episode = f.load(name)
+            model = models.for_demo(name)
             x, c = model.pairs(episode)
             if options.expectation == "dataset":
                 labels[name] = _attention(model, x, c, options.norm)
@@ -132,7 +182,8 @@ def label_demos(data: str | Path, scores: str | Path, out: str | Path | None = N
                 labels[name] = _policy_attention(model, policy, episode, x, options)
             if progress is not None:
                 progress(i + 1, len(names))
-    attrs = {"source": Path(data).name, "scores": str(scores), "label_sigma": model.estimator.label_sigma,
+    attrs = {"source": Path(data).name, "scores": str(scores), "label_sigma": models.estimator.label_sigma,
+             "crossfit_folds": len(models.models) if isinstance(models, CrossFitScores) else 1,
              "norm": options.norm, "expectation": options.expectation, "space": "normalized",
              "n_samples": options.n_samples if options.expectation == "policy" else 1}
     return write_labels(out, labels, attrs)

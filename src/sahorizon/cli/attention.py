@@ -1,4 +1,4 @@
-"""``sahorizon attention label | plot | diagnose``."""
+"""``sahorizon attention label | plot | diagnose | replay``."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from typing import Annotated
 import typer
 from tqdm import tqdm
 
-app = typer.Typer(help="Spatial Attention labels for demonstrations: write, plot, diagnose.",
+app = typer.Typer(help="Spatial Attention labels for demonstrations: write, plot, diagnose, replay.",
                   no_args_is_help=True, add_completion=False)
 
 
@@ -92,34 +92,57 @@ def diagnose(
     data: Annotated[Path, typer.Option(help="Demonstrations; the mask/valid demos are diagnosed.")],
     scores: Annotated[Path, typer.Option(help="Score-model folder from `sahorizon train scores`.")],
     radius: Annotated[int, typer.Option(help="Steps around a gripper command change that count as 'near'.")] = 8,
-    split: Annotated[str, typer.Option(help="Which mask's demos to diagnose.")] = "valid",
+    split: Annotated[str, typer.Option(help="Which mask's demos to diagnose ('all': every demo; right for "
+                                       "cross-fitted scores, whose labels are all out-of-fold).")] = "valid",
     truth: Annotated[bool, typer.Option("--truth", help="Also compare with the scripted expert's ground-truth SA "
                                         "(replays each demo's seed; lift and can).")] = False,
 ) -> None:
     """Print the held-out gain per σ, SA's share per feature group and SA near gripper decisions."""
     from sahorizon.attention.diagnose import diagnose as run
-    from sahorizon.attention.labels import ScoreModel
+    from sahorizon.attention.labels import load_scores
     from sahorizon.data.hdf5 import DemoFile
 
     try:
-        model = ScoreModel.load(scores)
-        with DemoFile(data, obs_keys=model.features.config.keys) as f:
-            episodes = [f.load(n) for n in f.split(split)]
+        models = load_scores(scores)
+        with DemoFile(data, obs_keys=models.features.config.keys) as f:
+            names = list(f.demo_names) if split == "all" else f.split(split)
+            episodes = [f.load(n) for n in names]
         if not episodes:
             raise ValueError(f"{data}: mask/{split} lists no demos")
         true_att = kinds = None
         if truth:
             from sahorizon.experts.truth import expert_labels
 
-            with DemoFile(data) as f:
-                names = f.split(split)
             path, traces = expert_labels(data, scores, out=Path(str(scores)) / f"truth_{split}.sa.hdf5", demos=names)
             from sahorizon.attention.labels import read_labels
 
             found = read_labels(path, names)
             true_att = [found[n] for n in names]
             kinds = [[step.kind for step in traces[n]] for n in names]
-        result = run(model, episodes, radius, true_att, kinds)
+        result = run(models, episodes, names, radius, true_att, kinds)
+    except (FileNotFoundError, KeyError, ValueError) as err:
+        typer.echo(f"error: {err}", err=True)
+        raise typer.Exit(2) from None
+    typer.echo("\n".join(result.lines()))
+
+
+@app.command("replay")
+def replay(
+    data: Annotated[Path, typer.Option(help="Demonstrations (robomimic-layout HDF5).")],
+    labels: Annotated[Path | None, typer.Option(help="SA label file used as a perfect forecast (or use --forecaster).")] = None,
+    forecaster: Annotated[Path | None, typer.Option(help="Forecaster folder: its output on each demo action window.")] = None,
+    split: Annotated[str, typer.Option(help="Which mask's demos ('all': every demo).")] = "valid",
+    pred_horizon: Annotated[int, typer.Option(help="T_H when replaying labels.")] = 32,
+    target_avg_horizon: Annotated[float, typer.Option(help="T_avg the threshold is bisected to.")] = 16.0,
+    gamma: Annotated[float, typer.Option(help="γ of eq. 21.")] = 0.5,
+    t_min: Annotated[int, typer.Option(help="Shortest T_a.")] = 1,
+    window: Annotated[int, typer.Option(help="Steps before a grasp/release that count as 'before'.")] = 20,
+) -> None:
+    """Step the SA rule offline along demos: are chunks before a grasp shorter than elsewhere?"""
+    from sahorizon.evaluation.replay import replay_demos
+
+    try:
+        result = replay_demos(data, labels, forecaster, split, pred_horizon, target_avg_horizon, gamma, t_min, window)
     except (FileNotFoundError, KeyError, ValueError) as err:
         typer.echo(f"error: {err}", err=True)
         raise typer.Exit(2) from None

@@ -5,6 +5,7 @@ from __future__ import annotations
 import typer
 
 from sahorizon.cli import attention as attention_cmd
+from sahorizon.cli import benchmark as benchmark_cmd
 from sahorizon.cli import collect as collect_cmd
 from sahorizon.cli import evaluate as evaluate_cmd
 from sahorizon.cli import train as train_cmd
@@ -21,6 +22,8 @@ app.command("inspect")(collect_cmd.inspect)
 app.add_typer(train_cmd.app, name="train")
 app.command("eval")(evaluate_cmd.evaluate)
 app.add_typer(attention_cmd.app, name="attention")
+app.command("calibrate")(benchmark_cmd.calibrate)
+app.command("benchmark")(benchmark_cmd.benchmark)
 
 if __name__ == "__main__":
     app()

@@ -43,7 +43,9 @@ def scores(
     lr: Annotated[float, typer.Option(help="Peak AdamW learning rate.")] = 1e-3,
     weight_decay: Annotated[float, typer.Option(help="AdamW weight decay (regularises the conditional fit).")] = 1e-4,
     label_sigma: Annotated[float | None, typer.Option(help="Read SA at this σ instead of choosing it on held-out demos.")] = None,
-    seed: Annotated[int, typer.Option(help="Training seed.")] = 0,
+    folds: Annotated[int, typer.Option(help="Cross-fit K > 1 models (OUT/fold_<k>): each demo is labelled by a model "
+                                       "that did not train on it (K x the training time).")] = 1,
+    seed: Annotated[int, typer.Option(help="Training seed (fold k uses seed + k).")] = 0,
     threads: Annotated[int, typer.Option(help="torch threads.")] = 2,
     resume: Annotated[bool, typer.Option("--resume", help="Continue an interrupted run in OUT exactly.")] = False,
 ) -> None:
@@ -54,16 +56,19 @@ def scores(
     try:
         est = EstimatorConfig(hidden=hidden, depth=depth, steps=steps, batch_size=batch_size, lr=lr,
                               weight_decay=weight_decay, label_sigma=label_sigma, threads=threads)
-        cfg = ScoreTrainConfig(str(data), str(out), tuple(str(p) for p in extra_data or ()), window, seed, est)
+        cfg = ScoreTrainConfig(str(data), str(out), tuple(str(p) for p in extra_data or ()), window, seed, est,
+                               folds=folds)
     except ValueError as err:
         raise typer.BadParameter(str(err)) from None
-    model = _run("train scores", steps, lambda p: train_scores(cfg, resume=resume, progress=p))
-    r = model.estimator.report
-    typer.echo(f"{out}: {model.info['train_demos']} training demos, {model.info['heldout_demos']} held out")
-    typer.echo(f"{'sigma':>7} {'cond DSM':>9} {'uncond DSM':>10} {'gain':>7}")
-    for row in r.heldout:
-        typer.echo(f"{row.sigma:7.3f} {row.conditional:9.4f} {row.unconditional:10.4f} {row.gain:+7.1%}")
-    typer.echo(f"labels read at sigma {r.label_sigma:g} ({r.chosen_by})")
+    result = _run("train scores", steps * folds, lambda p: train_scores(cfg, resume=resume, progress=p))
+    for k, model in enumerate(getattr(result, "models", [result])):
+        r = model.estimator.report
+        name = f"{out}/fold_{k}" if folds > 1 else str(out)
+        typer.echo(f"{name}: {model.info['train_demos']} training demos, {model.info['heldout_demos']} held out")
+        typer.echo(f"{'sigma':>7} {'cond DSM':>9} {'uncond DSM':>10} {'gain':>7}")
+        for row in r.heldout:
+            typer.echo(f"{row.sigma:7.3f} {row.conditional:9.4f} {row.unconditional:10.4f} {row.gain:+7.1%}")
+        typer.echo(f"labels read at sigma {r.label_sigma:g} ({r.chosen_by})")
 
 
 def forecaster(

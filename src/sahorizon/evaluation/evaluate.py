@@ -10,8 +10,7 @@ from __future__ import annotations
 
 import json
 import math
-import multiprocessing as mp
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -132,59 +131,19 @@ class SamplerOverride:
                                          num_inference_steps=self.num_inference_steps)
 
 
-# ------------------------------------------------------------------ workers
-_state: dict[str, Any] = {}
+def eval_specs(cfg: EvalConfig, seeds: list[int]) -> list[Any]:
+    from sahorizon.evaluation.jobs import EpisodeSpec
 
-
-def _init_worker(cfg: EvalConfig) -> None:
-    import torch
-
-    from sahorizon.envs.robosuite_env import EnvConfig, RobosuiteEnv
-    from sahorizon.execution import FixedHorizon
-    from sahorizon.policies import load_policy
-
-    torch.set_num_threads(cfg.threads)
-    policy = load_policy(cfg.checkpoint)
-    if cfg.sampler is not None or cfg.num_inference_steps is not None:
-        policy = SamplerOverride(policy, cfg.sampler, cfg.num_inference_steps)
-    _state.update(cfg=cfg, env=RobosuiteEnv(EnvConfig(cfg.task)), policy=policy,
-                  rule=FixedHorizon(cfg.exec_horizon))
-
-
-def _run(seed: int) -> dict[str, Any]:
-    from sahorizon.evaluation.rollout import rollout
-
-    result = rollout(_state["env"], _state["policy"], _state["rule"], seed)
-    row = result.to_dict()
-    row["eval"] = _state["cfg"].identity()
-    return row
-
-
-def _results(cfg: EvalConfig, seeds: list[int]) -> Iterator[dict[str, Any]]:
-    if cfg.workers == 1 or len(seeds) <= 1:
-        _init_worker(cfg)
-        for s in seeds:
-            yield _run(s)
-        return
-    pool = mp.get_context("spawn").Pool(min(cfg.workers, len(seeds)), initializer=_init_worker, initargs=(cfg,))
-    try:
-        yield from pool.imap_unordered(_run, seeds)
-    finally:
-        pool.terminate()
-        pool.join()
-
-
-def _json_default(x: Any) -> Any:
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    if isinstance(x, np.generic):
-        return x.item()
-    raise TypeError(f"cannot write {type(x).__name__} to JSON")
+    base = EpisodeSpec(cfg.task, str(cfg.checkpoint), "fixed", exec_horizon=cfg.exec_horizon,
+                       sampler=cfg.sampler, num_inference_steps=cfg.num_inference_steps)
+    return [base.with_seed(s) for s in seeds]
 
 
 def evaluate(cfg: EvalConfig, out: Path, progress: Callable[[dict[str, Any]], None] | None = None
              ) -> tuple[EvalSummary, list[dict[str, Any]]]:
     """Run the missing seeds of ``cfg`` and append them to ``out``; returns the summary of all."""
+    from sahorizon.evaluation.jobs import json_default, run_specs
+
     out.parent.mkdir(parents=True, exist_ok=True)
     done = read_results(out, cfg.identity())
     wanted = set(cfg.seeds)
@@ -192,8 +151,9 @@ def evaluate(cfg: EvalConfig, out: Path, progress: Callable[[dict[str, Any]], No
     done_seeds = {r["seed"] for r in rows}
     todo = [s for s in cfg.seeds if s not in done_seeds]
     with out.open("a") as fh:
-        for row in _results(cfg, todo) if todo else iter(()):
-            fh.write(json.dumps(row, default=_json_default) + "\n")
+        for row in run_specs(eval_specs(cfg, todo), cfg.workers, cfg.threads) if todo else iter(()):
+            row["eval"] = cfg.identity()
+            fh.write(json.dumps(row, default=json_default) + "\n")
             fh.flush()
             rows.append(row)
             if progress:

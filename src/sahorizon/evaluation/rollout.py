@@ -53,6 +53,9 @@ def rollout(env: Env, policy: ChunkPolicy, rule: HorizonRule, seed: int,
         if result.done:
             break
     records = executor.records
+    meta = {}
+    if hasattr(env, "episode_record"):  # a disturbed env says what it did (envs/disturbance.py)
+        meta["disturbance"] = env.episode_record()
     return EpisodeResult(
         seed=seed,
         success=success,
@@ -61,4 +64,5 @@ def rollout(env: Env, policy: ChunkPolicy, rule: HorizonRule, seed: int,
         mean_exec_horizon=float(np.mean([r.exec_horizon for r in records])) if records else 0.0,
         mean_sample_seconds=float(np.mean([r.sample_seconds for r in records])) if records else 0.0,
         chunks=records,
+        meta=meta,
     )

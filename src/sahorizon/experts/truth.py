@@ -64,12 +64,12 @@ def expert_labels(data: str | Path, scores: str | Path, out: str | Path | None =
 
     Returns the file and the traces (for per-phase diagnostics). ``demos``: a subset (default all).
     """
-    from sahorizon.attention.labels import ScoreModel, expert_label_path, object_position_scale, write_labels
+    from sahorizon.attention.labels import expert_label_path, load_scores, object_position_scale, write_labels
     from sahorizon.envs.robosuite_env import EnvConfig
 
     if norm not in ("squared", "plain"):
         raise ValueError(f"norm must be 'squared' or 'plain', got {norm!r}")
-    model = ScoreModel.load(scores)
+    model = load_scores(scores)
     scale = object_position_scale(model)
     out = Path(out) if out is not None else expert_label_path(data)
     labels, traces = {}, {}

@@ -1,0 +1,125 @@
+"""``sahorizon calibrate`` and ``sahorizon benchmark``."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from tqdm import tqdm
+
+
+def calibrate(
+    checkpoint: Annotated[Path, typer.Option(help="Policy checkpoint folder.")],
+    forecaster: Annotated[Path, typer.Option(help="Forecaster folder from `sahorizon train forecaster`.")],
+    task: Annotated[str, typer.Option(help="Task: lift, can, square.")],
+    target_avg_horizon: Annotated[float, typer.Option(help="T_avg: the mean T_a to reach.")] = 16.0,
+    disturbance: Annotated[str, typer.Option(help="none, moving or jumping.")] = "none",
+    trigger_distance: Annotated[float, typer.Option(help="Disturbance trigger: gripper-object distance (m).")] = 0.06,
+    speed: Annotated[float, typer.Option(help="Moving object speed (m/s).")] = 0.05,
+    magnitude: Annotated[float, typer.Option(help="Jumping object displacement (m).")] = 0.06,
+    disturbance_seed: Annotated[int, typer.Option(help="Seed of the per-episode push direction.")] = 0,
+    episodes: Annotated[int, typer.Option(help="Calibration episodes per bisection step (global protocol).")] = 20,
+    seed_start: Annotated[int, typer.Option(help="First calibration seed (keep apart from test seeds 100000+).")] = 300_000,
+    tolerance: Annotated[float, typer.Option(help="Stop when the mean T_a is within T_avg ± this.")] = 0.5,
+    gamma: Annotated[float, typer.Option(help="γ of eq. 21 (rate Att^(1/(2γ+1))).")] = 0.5,
+    t_min: Annotated[int, typer.Option(help="Shortest T_a the rule may return.")] = 1,
+    protocol: Annotated[str, typer.Option(help="'global' (one C_att) or 'per-episode' (the paper's: each "
+                                          "episode re-run until its own mean T_a is on target; writes those runs).")] = "global",
+    workers: Annotated[int, typer.Option(help="Parallel worker processes.")] = 1,
+    threads: Annotated[int, typer.Option(help="torch threads per worker.")] = 1,
+    out: Annotated[Path | None, typer.Option(help="Where to save (default: CHECKPOINT/../calibrations/"
+                                                  "<task>_<disturbance>_tavg<T_avg>[_per-episode].json[l]).")] = None,
+) -> None:
+    """Find the SA threshold C_att that gives a mean horizon of T_avg, by bisection."""
+    from sahorizon.envs.disturbance import DisturbanceConfig
+    from sahorizon.evaluation.calibrate import CalibrationConfig, calibrate_per_episode
+    from sahorizon.evaluation.calibrate import calibrate as run
+    from sahorizon.evaluation.jobs import EpisodeSpec, json_default
+
+    try:
+        dist = DisturbanceConfig(disturbance, trigger_distance, speed, magnitude, disturbance_seed)
+        cfg = CalibrationConfig(target_avg_horizon, tolerance, episodes=episodes, seed_start=seed_start)
+        spec = EpisodeSpec(task, str(checkpoint), "sa", forecaster=str(forecaster), c_att=1.0, gamma=gamma,
+                           t_min=t_min, disturbance=dist)
+        if protocol not in ("global", "per-episode"):
+            raise ValueError(f"--protocol must be 'global' or 'per-episode', got {protocol!r}")
+    except (KeyError, ValueError) as err:
+        raise typer.BadParameter(str(err)) from None
+    stem = f"{task}_{disturbance}_tavg{target_avg_horizon:g}"
+    if protocol == "per-episode":
+        path = out or checkpoint.resolve().parent / "calibrations" / f"{stem}_per-episode.jsonl"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with path.open("a") as fh:
+            for seed in tqdm(list(cfg.seeds), desc="per-episode calibration", unit="ep"):
+                row = calibrate_per_episode(spec.with_seed(seed), [seed], cfg, threads)[0]
+                fh.write(json.dumps(row, default=json_default) + "\n")
+        typer.echo(f"wrote {path} (results labelled protocol: per-episode)")
+        return
+    bar = tqdm(desc="bisect C_att", unit="try")
+
+    def progress(c_att: float, mean: float) -> None:
+        bar.update(1)
+        bar.set_postfix(c_att=f"{c_att:.4g}", mean_T_a=f"{mean:.2f}")
+
+    try:
+        result = run(spec, cfg, workers, threads, progress)
+    except (FileNotFoundError, KeyError, ValueError) as err:
+        typer.echo(f"error: {err}", err=True)
+        raise typer.Exit(2) from None
+    finally:
+        bar.close()
+    path = out or checkpoint.resolve().parent / "calibrations" / f"{stem}.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    record = {"spec": spec.identity(), "protocol": "global", "calibration": result.to_dict()}
+    path.write_text(json.dumps(record, indent=1, default=json_default) + "\n")
+    state = "converged" if result.converged else "NOT converged (closest kept)"
+    typer.echo(f"C_att {result.c_att:.6g}: mean T_a {result.mean_exec_horizon:.2f} on {episodes} calibration "
+               f"episodes, {state}, {len(result.history)} tries -> {path}")
+
+
+def benchmark(
+    config: Annotated[Path, typer.Option(help="Benchmark YAML (see benchmarks/lift_can.yaml).")],
+    episodes: Annotated[int | None, typer.Option(help="Override the config's test episodes per cell.")] = None,
+    workers: Annotated[int | None, typer.Option(help="Override the config's worker processes.")] = None,
+    out: Annotated[Path | None, typer.Option(help="Override the config's output folder.")] = None,
+    task: Annotated[list[str] | None, typer.Option(help="Run only these of the config's tasks (repeatable).")] = None,
+) -> None:
+    """Calibrate, run {task × disturbance × rule × checkpoint × episode}, write tables and plots (resumable)."""
+    from dataclasses import replace
+
+    from sahorizon.evaluation.benchmark import BenchmarkConfig, run_benchmark
+
+    try:
+        cfg = BenchmarkConfig.from_yaml(config)
+        overrides = {k: v for k, v in (("episodes", episodes), ("workers", workers),
+                                       ("out", str(out) if out else None)) if v is not None}
+        if task:
+            missing = [t for t in task if t not in cfg.tasks]
+            if missing:
+                raise ValueError(f"{config}: tasks {missing} are not in the config ({', '.join(cfg.tasks)})")
+            overrides["tasks"] = {t: cfg.tasks[t] for t in task}
+        cfg = replace(cfg, **overrides)
+    except (FileNotFoundError, KeyError, ValueError) as err:
+        typer.echo(f"error: {err}", err=True)
+        raise typer.Exit(2) from None
+    bars: dict[str, tqdm] = {}
+
+    def progress(stage: str, done: int, total: int) -> None:
+        name = "episodes" if stage.startswith("episodes") else "calibrate"
+        bar = bars.setdefault(name, tqdm(total=total, desc=name, unit="ep" if name == "episodes" else "cell"))
+        bar.set_postfix_str(stage if name == "calibrate" else "", refresh=False)
+        bar.n = done
+        bar.refresh()
+
+    try:
+        path = run_benchmark(cfg, progress)
+    except KeyboardInterrupt:
+        typer.echo("\ninterrupted; finished episodes are kept. Re-run the same command to continue.", err=True)
+        raise typer.Exit(130) from None
+    finally:
+        for bar in bars.values():
+            bar.close()
+    typer.echo((path / "table.md").read_text())
+    typer.echo(f"tables: {path / 'table.md'}, {path / 'table.csv'}; plots: {path / 'plots'}")

@@ -1,0 +1,150 @@
+"""Tables from benchmark result lines (paper Tables I–II): success per cell and rule differences.
+
+A cell is (task, disturbance, rule, horizon); within it each checkpoint (one per training seed,
+or several best checkpoints) has a success rate over its episodes. The table gives the mean ±
+standard deviation of those rates (the paper's statistic), the pooled rate's 95 % Wilson
+interval, the achieved mean T_a (pooled over chunks) and the samplings per episode. Differences
+(SA − fixed, random − fixed) at the same T_avg get Newcombe's 95 % interval for a difference of
+two proportions (from the two Wilson intervals, pooled episodes).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections import defaultdict
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sahorizon.evaluation.evaluate import wilson_interval
+
+
+@dataclass
+class CellSummary:
+    task: str
+    disturbance: str
+    rule: str
+    horizon: int  # T_a (fixed) or T_avg (sa, random)
+    protocol: str
+    checkpoints: int
+    episodes: int
+    successes: int
+    success_mean: float  # mean over checkpoints
+    success_std: float  # std over checkpoints (0 with one)
+    ci95: tuple[float, float]  # Wilson, pooled episodes
+    mean_exec_horizon: float  # pooled over chunks
+    samplings_per_episode: float
+    mean_length: float
+
+    @property
+    def rate(self) -> float:
+        return self.successes / self.episodes if self.episodes else float("nan")
+
+
+@dataclass
+class Difference:
+    task: str
+    disturbance: str
+    horizon: int
+    rule: str  # the rule compared with fixed
+    difference: float  # rate(rule) - rate(fixed), pooled episodes
+    ci95: tuple[float, float]
+
+
+def summarize_cells(rows: list[dict[str, Any]]) -> list[CellSummary]:
+    groups: dict[tuple, list[dict[str, Any]]] = defaultdict(list)
+    for r in rows:
+        c = r["cell"]
+        groups[(c["task"], c["disturbance"], c["rule"], int(c["horizon"]), c.get("protocol", "global"))].append(r)
+    out = []
+    for (task, dist, rule, horizon, protocol), group in sorted(groups.items()):
+        per_ckpt: dict[str, list[bool]] = defaultdict(list)
+        for r in group:
+            per_ckpt[r["cell"]["checkpoint"]].append(bool(r["success"]))
+        rates = [float(np.mean(v)) for v in per_ckpt.values()]
+        horizons = [c["exec_horizon"] for r in group for c in r["chunks"]]
+        succ = sum(bool(r["success"]) for r in group)
+        out.append(CellSummary(
+            task, dist, rule, horizon, protocol, len(per_ckpt), len(group), succ,
+            float(np.mean(rates)), float(np.std(rates, ddof=1)) if len(rates) > 1 else 0.0,
+            wilson_interval(succ, len(group)),
+            float(np.mean(horizons)) if horizons else float("nan"),
+            float(np.mean([r["num_samplings"] for r in group])), float(np.mean([r["length"] for r in group]))))
+    return out
+
+
+def newcombe_interval(s1: int, n1: int, s2: int, n2: int) -> tuple[float, float]:
+    """95 % interval of ``s1/n1 − s2/n2`` (Newcombe 1998, method 10, from Wilson intervals)."""
+    p1, p2 = s1 / n1, s2 / n2
+    l1, u1 = wilson_interval(s1, n1)
+    l2, u2 = wilson_interval(s2, n2)
+    d = p1 - p2
+    return (d - math.sqrt((p1 - l1) ** 2 + (u2 - p2) ** 2), d + math.sqrt((u1 - p1) ** 2 + (p2 - l2) ** 2))
+
+
+def differences(summaries: list[CellSummary]) -> list[Difference]:
+    fixed = {(s.task, s.disturbance, s.horizon): s for s in summaries if s.rule == "fixed"}
+    out = []
+    for s in summaries:
+        base = fixed.get((s.task, s.disturbance, s.horizon))
+        if s.rule == "fixed" or base is None:
+            continue
+        out.append(Difference(s.task, s.disturbance, s.horizon, s.rule + ("" if s.protocol == "global" else f" ({s.protocol})"),
+                              s.rate - base.rate, newcombe_interval(s.successes, s.episodes, base.successes, base.episodes)))
+    return out
+
+
+def markdown_table(summaries: list[CellSummary], diffs: list[Difference]) -> str:
+    lines = ["| task | disturbance | rule | T_a / T_avg | success (mean ± std over checkpoints) | 95 % CI (pooled) "
+             "| episodes | achieved mean T_a | samplings / episode |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for s in summaries:
+        rule = s.rule if s.protocol == "global" else f"{s.rule} ({s.protocol})"
+        lines.append(f"| {s.task} | {s.disturbance} | {rule} | {s.horizon} | {s.success_mean:.2f} ± {s.success_std:.2f} "
+                     f"| [{s.ci95[0]:.2f}, {s.ci95[1]:.2f}] | {s.episodes} ({s.checkpoints} ckpt) "
+                     f"| {s.mean_exec_horizon:.2f} | {s.samplings_per_episode:.1f} |")
+    if diffs:
+        lines += ["", "| task | disturbance | T_avg | rule − fixed | difference | 95 % CI (Newcombe) |",
+                  "|---|---|---|---|---|---|"]
+        for d in diffs:
+            lines.append(f"| {d.task} | {d.disturbance} | {d.horizon} | {d.rule} | {d.difference:+.2f} "
+                         f"| [{d.ci95[0]:+.2f}, {d.ci95[1]:+.2f}] |")
+    return "\n".join(lines) + "\n"
+
+
+def write_csv(summaries: list[CellSummary], path: Path) -> None:
+    with path.open("w", newline="") as fh:
+        fields = list(asdict(summaries[0]).keys()) if summaries else []
+        writer = csv.DictWriter(fh, fieldnames=fields)
+        writer.writeheader()
+        for s in summaries:
+            row = asdict(s)
+            row["ci95"] = f"{s.ci95[0]:.4f};{s.ci95[1]:.4f}"
+            writer.writerow(row)
+
+
+def write_report(cfg: Any, rows: list[dict[str, Any]], calibrations: list[dict[str, Any]]) -> dict[str, Path]:
+    """``table.md``, ``table.csv`` and ``plots/*.png`` in ``cfg.out``; returns the paths."""
+    from sahorizon.evaluation.plots import plot_all
+
+    out = Path(cfg.out)
+    summaries = summarize_cells(rows)
+    diffs = differences(summaries)
+    md = out / "table.md"
+    header = [f"# Benchmark {out.name}", "", f"{len(rows)} episodes; test seeds {cfg.seed_start}–"
+              f"{cfg.seed_start + cfg.episodes - 1}; calibration seeds {cfg.calibration.seed_start}–"
+              f"{cfg.calibration.seed_start + cfg.calibration.episodes - 1} ({cfg.protocol} protocol).", ""]
+    for c in calibrations:
+        k, cal = c["key"], c["calibration"]
+        header.append(f"- C_att {k['task']}/{k['disturbance']}/T_avg {k['target_avg_horizon']} "
+                      f"({Path(k['checkpoint']).parent.name}): {cal['c_att']:.4g}, calibration mean T_a "
+                      f"{cal['mean_exec_horizon']:.2f}{'' if cal['converged'] else ' (NOT converged)'}")
+    md.write_text("\n".join(header) + "\n\n" + markdown_table(summaries, diffs))
+    csv_path = out / "table.csv"
+    write_csv(summaries, csv_path)
+    paths = {"table.md": md, "table.csv": csv_path}
+    paths.update(plot_all(rows, summaries, out / "plots"))
+    return paths

@@ -1,0 +1,70 @@
+"""The benchmark runner in closed loop on real Lift episodes (tiny policy, short episodes):
+calibrate, run every cell, resume without duplicating episodes, write tables and plots."""
+
+import json
+
+import pytest
+
+from sahorizon.evaluation.benchmark import BenchmarkConfig, cells, run_benchmark
+
+
+def _config(tmp_path, checkpoint, forecaster, **extra):
+    data = {"out": str(tmp_path / "bench"), "target_avg_horizon": 4, "episodes": 2, "max_steps": 24,
+            "rules": ["fixed", "sa", "random"], "workers": 1,
+            "calibration": {"episodes": 1, "max_iterations": 5, "tolerance": 0.5},
+            "pareto": {"exec_horizons": [2]},
+            "disturbances": {"none": {"kind": "none"}, "jumping": {"kind": "jumping", "trigger_distance": 0.3}},
+            "tasks": {"lift": {"checkpoints": [str(checkpoint)], "forecaster": str(forecaster)}}, **extra}
+    return BenchmarkConfig.from_dict(data)
+
+
+def test_benchmark_runs_resumes_and_reports(tiny_sa_run, tmp_path):
+    checkpoint, forecaster = tiny_sa_run
+    cfg = _config(tmp_path, checkpoint, forecaster)
+    assert len(cells(cfg)) == 2 * 4  # 2 disturbances x (fixed 4, sa 4, random 4, fixed 2)
+    out = run_benchmark(cfg)
+    results = out / "results.jsonl"
+    rows = [json.loads(line) for line in results.read_text().splitlines()]
+    assert len(rows) == 8 * 2
+    keys = {(json.dumps(r["cell"], sort_keys=True), r["seed"]) for r in rows}
+    assert len(keys) == len(rows)
+    cal = [json.loads(line) for line in (out / "calibration.jsonl").read_text().splitlines()]
+    assert len(cal) == 2 and all(c["calibration"]["seeds"] == [300000] for c in cal)
+    for r in rows:
+        assert r["seed"] in (100000, 100001) and r["length"] <= 24
+        if r["cell"]["rule"] == "fixed":
+            assert {c["exec_horizon"] for c in r["chunks"]} == {r["cell"]["horizon"]}
+        if r["cell"]["disturbance"] == "jumping":
+            assert r["meta"]["disturbance"]["kind"] == "jumping" and r["meta"]["disturbance"]["moved_steps"] == 1
+        if r["cell"]["rule"] == "random":
+            c = next(c for c in cal if c["key"]["disturbance"] == r["cell"]["disturbance"])
+            assert {ch["exec_horizon"] for ch in r["chunks"]} <= set(c["calibration"]["horizons"])
+    sa = [r for r in rows if r["cell"]["rule"] == "sa"]
+    assert all(len(c["info"]["forecast"]) == 8 for r in sa for c in r["chunks"])
+    table = (out / "table.md").read_text()
+    assert "| lift | jumping | sa | 4 |" in table and "rule − fixed" in table
+    assert (out / "table.csv").read_text().count("\n") == 1 + 8
+    for name in ("sa_episode_lift_jumping.png", "horizons_lift_none.png", "pareto_lift.png"):
+        assert (out / "plots" / name).read_bytes()[:4] == b"\x89PNG"
+
+    # resume: nothing is re-run; a line cut off by an interrupt is re-run once
+    before = results.read_text()
+    run_benchmark(cfg)
+    assert results.read_text() == before
+    lines = before.splitlines()
+    results.write_text("\n".join(lines[:-1]) + "\n" + lines[-1][: len(lines[-1]) // 2])
+    run_benchmark(cfg)
+    rows = [json.loads(line) for line in results.read_text().splitlines() if line.endswith("}")]
+    assert len({(json.dumps(r["cell"], sort_keys=True), r["seed"]) for r in rows}) == len(rows) == 16
+
+
+def test_config_errors_name_the_problem(tiny_sa_run, tmp_path):
+    checkpoint, forecaster = tiny_sa_run
+    with pytest.raises(ValueError, match="unknown benchmark settings"):
+        _config(tmp_path, checkpoint, forecaster, episods=3)
+    with pytest.raises(ValueError, match="overlap"):
+        _config(tmp_path, checkpoint, forecaster, seed_start=300000)
+    with pytest.raises(ValueError, match="need a forecaster"):
+        BenchmarkConfig.from_dict({"out": "x", "tasks": {"lift": {"checkpoints": ["c"]}}})
+    with pytest.raises(KeyError, match="Did you mean"):
+        BenchmarkConfig.from_dict({"out": "x", "rules": ["fixed"], "tasks": {"lfit": {"checkpoints": ["c"]}}})

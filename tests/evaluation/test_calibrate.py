@@ -1,0 +1,45 @@
+"""C_att bisection on synthetic forecasts with a known answer."""
+
+import numpy as np
+import pytest
+
+from sahorizon.evaluation.calibrate import CalibrationConfig, bisect_c_att
+from sahorizon.horizon import sa_horizon
+
+
+def _measure(profiles):
+    """Mean T_a of eq. 21 over fixed forecast profiles: the open-loop analogue of calibration episodes."""
+    def measure(c_att):
+        horizons = [sa_horizon(p, c_att) for p in profiles]
+        return float(np.mean(horizons)), horizons, None
+    return measure
+
+
+def test_constant_forecast_has_a_known_threshold():
+    # Att = 4 everywhere, γ = 0.5: rate 2 per step, T_a = floor(C / 2) + 1, so T_a = 16 iff C in [30, 32)
+    cal, _ = bisect_c_att(_measure([np.full(32, 4.0)]), CalibrationConfig(16, tolerance=0.5))
+    assert cal.converged and 30 <= cal.c_att < 32 and cal.mean_exec_horizon == 16
+    assert cal.horizons == [16]
+
+
+@pytest.mark.parametrize("target", [2.0, 8.0, 16.0, 24.0])
+def test_mixed_forecasts_reach_any_target(target):
+    rng = np.random.default_rng(0)
+    profiles = [np.exp(rng.normal(0, 2, size=32)) for _ in range(50)]
+    cal, _ = bisect_c_att(_measure(profiles), CalibrationConfig(target, tolerance=0.5, initial_c_att=1e-3))
+    assert cal.converged and abs(cal.mean_exec_horizon - target) <= 0.5
+    assert len(cal.history) <= 16
+    # the history brackets the answer: tries below and above the target were made (or hit at once)
+    means = [m for _, m in cal.history]
+    assert len(means) == 1 or (min(means) < target + 0.5 and max(means) > target - 0.5)
+
+
+def test_unreachable_target_keeps_the_closest_try():
+    # T_H = 8 cannot average 16: the result says so instead of pretending
+    cal, _ = bisect_c_att(_measure([np.ones(8)]), CalibrationConfig(16, tolerance=0.5, max_iterations=6))
+    assert not cal.converged and cal.mean_exec_horizon == 8
+
+
+def test_bad_config():
+    with pytest.raises(ValueError):
+        CalibrationConfig(16, tolerance=0)

@@ -1,0 +1,44 @@
+"""Table aggregation on a hand-made results file."""
+
+import json
+
+import numpy as np
+import pytest
+
+from sahorizon.evaluation.report import differences, markdown_table, newcombe_interval, summarize_cells
+
+
+def _row(task, dist, rule, ckpt, seed, success, horizons):
+    return {"cell": {"task": task, "disturbance": dist, "rule": rule, "horizon": 16, "checkpoint": ckpt,
+                     "protocol": "global"},
+            "seed": seed, "success": success, "length": 10 * len(horizons), "num_samplings": len(horizons),
+            "chunks": [{"exec_horizon": h, "step": 0, "info": {}} for h in horizons]}
+
+
+def test_summary_over_checkpoints_and_pooled(tmp_path):
+    rows = []
+    # fixed: ckpt a 3/4, ckpt b 1/4; sa: a 4/4, b 2/4
+    for ckpt, wins in (("a", [1, 1, 1, 0]), ("b", [1, 0, 0, 0])):
+        rows += [_row("lift", "moving", "fixed", ckpt, s, bool(w), [16, 16]) for s, w in enumerate(wins)]
+    for ckpt, wins in (("a", [1, 1, 1, 1]), ("b", [1, 1, 0, 0])):
+        rows += [_row("lift", "moving", "sa", ckpt, s, bool(w), [4, 28, 16]) for s, w in enumerate(wins)]
+    path = tmp_path / "results.jsonl"
+    path.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    rows = [json.loads(line) for line in path.read_text().splitlines()]
+    summaries = {s.rule: s for s in summarize_cells(rows)}
+    fixed, sa = summaries["fixed"], summaries["sa"]
+    assert fixed.episodes == 8 and fixed.successes == 4 and fixed.checkpoints == 2
+    assert fixed.success_mean == pytest.approx(0.5) and fixed.success_std == pytest.approx(np.std([0.75, 0.25], ddof=1))
+    assert sa.success_mean == pytest.approx(0.75) and sa.mean_exec_horizon == pytest.approx(16.0)
+    assert sa.samplings_per_episode == 3 and fixed.ci95[0] < 0.5 < fixed.ci95[1]
+    (diff,) = differences(list(summaries.values()))
+    assert diff.rule == "sa" and diff.difference == pytest.approx(0.25)
+    assert diff.ci95[0] < 0.25 < diff.ci95[1]
+    table = markdown_table(list(summaries.values()), [diff])
+    assert "| lift | moving | sa | 16 | 0.75 ± 0.35 |" in table and "+0.25" in table
+
+
+def test_newcombe_interval_known_values():
+    # Newcombe (1998) table II example (a): 56/70 vs 48/80 -> [0.0524, 0.3339]
+    lo, hi = newcombe_interval(56, 70, 48, 80)
+    assert lo == pytest.approx(0.0524, abs=1e-3) and hi == pytest.approx(0.3339, abs=1e-3)
