@@ -7,7 +7,7 @@ TORCH_SPEC ?= torch==2.13.0
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test install clean
+.PHONY: demo demo-policy test install clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -18,9 +18,23 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
+# The whole pipeline at small scale on Lift (README: ~N min on 2 cores). Every step resumes, so an
+# interrupted demo continues where it stopped. The policy is the shipped artifacts/lift_policy
+# (POLICY=... to use your own; `make demo-policy` trains one here, ~40 min).
+DEMO ?= runs/demo
+POLICY ?= artifacts/lift_policy
 demo: $(STAMP)
-	$(BIN)/sahorizon collect --task lift --episodes 4 --out runs/demo/lift.hdf5 --seed 0
-	$(BIN)/sahorizon inspect runs/demo/lift.hdf5
+	$(BIN)/sahorizon collect --task lift --episodes 60 --out $(DEMO)/lift.hdf5 --seed 0 --workers 2
+	$(BIN)/sahorizon train scores --data $(DEMO)/lift.hdf5 --out $(DEMO)/scores --steps 1500 --hidden 256 \
+		--depth 3 --batch-size 256 --resume
+	$(BIN)/sahorizon attention label --data $(DEMO)/lift.hdf5 --scores $(DEMO)/scores
+	$(BIN)/sahorizon attention plot --data $(DEMO)/lift.hdf5 --demo 0
+	$(BIN)/sahorizon train forecaster --data $(DEMO)/lift.hdf5 --out $(DEMO)/forecaster --steps 1000 --resume
+	$(BIN)/sahorizon benchmark --config benchmarks/demo.yaml
+
+demo-policy: $(STAMP)
+	$(BIN)/sahorizon collect --task lift --episodes 200 --out data/lift.hdf5 --seed 0 --workers 2
+	$(BIN)/sahorizon train policy --data data/lift.hdf5 --out runs/lift_ddim_lr5e-4_s0 --seed 0 --eval-every 500 $(if $(wildcard runs/lift_ddim_lr5e-4_s0/config.json),--resume,)
 
 test: $(STAMP)
 	MUJOCO_GL=egl $(BIN)/python -m pytest -q

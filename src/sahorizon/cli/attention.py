@@ -111,14 +111,9 @@ def diagnose(
             raise ValueError(f"{data}: mask/{split} lists no demos")
         true_att = kinds = None
         if truth:
-            from sahorizon.experts.truth import expert_labels
+            from sahorizon.experts.truth import truth_and_phases
 
-            path, traces = expert_labels(data, scores, out=Path(str(scores)) / f"truth_{split}.sa.hdf5", demos=names)
-            from sahorizon.attention.labels import read_labels
-
-            found = read_labels(path, names)
-            true_att = [found[n] for n in names]
-            kinds = [[step.kind for step in traces[n]] for n in names]
+            true_att, kinds = truth_and_phases(data, scores, names, Path(str(scores)) / f"truth_{split}.sa.hdf5")
         result = run(models, episodes, names, radius, true_att, kinds)
     except (FileNotFoundError, KeyError, ValueError) as err:
         typer.echo(f"error: {err}", err=True)

@@ -225,10 +225,13 @@ def run_calibrations(cfg: BenchmarkConfig, progress: Progress | None = None) -> 
         key = json.dumps(_calibration_key(cell), sort_keys=True)
         if key in done:
             continue
+        name = f"calibrate {cell.task}/{cell.disturbance}/T_avg {cell.horizon}"
         if progress:
-            progress(f"calibrate {cell.task}/{cell.disturbance}/T_avg {cell.horizon}", i, len(wanted))
+            progress(name, i, len(wanted))
         cal_cfg = replace(cfg.calibration, target_avg_horizon=float(cell.horizon))
-        result = calibrate(_base_spec(cfg, cell), cal_cfg, cfg.workers, cfg.threads)
+        tried = None if progress is None else (
+            lambda c, m, name=name, i=i: progress(f"{name}: C_att {c:.4g} -> mean T_a {m:.2f}", i, len(wanted)))
+        result = calibrate(_base_spec(cfg, cell), cal_cfg, cfg.workers, cfg.threads, tried)
         _append(path, {"key": _calibration_key(cell), "calibration": result.to_dict()})
         done[key] = result
     return done

@@ -91,3 +91,13 @@ def expert_labels(data: str | Path, scores: str | Path, out: str | Path | None =
     attrs = {"source": Path(data).name, "scores": str(scores), "label_sigma": float("nan"), "norm": norm,
              "expectation": "expert", "space": "normalized", "n_samples": 0}
     return write_labels(out, labels, attrs), traces
+
+
+def truth_and_phases(data: str | Path, scores: str | Path, names: list[str],
+                     out: str | Path) -> tuple[list[np.ndarray], list[list[str]]]:
+    """Per demo of ``names``: the expert's ground-truth SA ``(T,)`` and its phase kinds (for diagnose)."""
+    from sahorizon.attention.labels import read_labels
+
+    path, traces = expert_labels(data, scores, out=out, demos=names)
+    found = read_labels(path, names)
+    return [found[n] for n in names], [[step.kind for step in traces[n]] for n in names]

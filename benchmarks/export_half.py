@@ -1,0 +1,47 @@
+"""Write a float16 copy of a policy checkpoint (half the size; loading casts back to float32).
+
+The demo's shipped policy (``artifacts/lift_policy``) was made so, from the README's Lift run:
+
+    .venv/bin/sahorizon collect --task lift --episodes 200 --out data/lift.hdf5 --workers 2
+    .venv/bin/sahorizon train policy --data data/lift.hdf5 --out runs/lift_ddim_lr5e-4_s0 --seed 0 \
+        --eval-every 500 --threads 1          # best/ = the step-1500 checkpoint (selection 10/10)
+    .venv/bin/python benchmarks/export_half.py runs/lift_ddim_lr5e-4_s0/best artifacts/lift_policy
+
+It then checks that the copy's chunks match the original's (same seed) to float16 precision.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+from pathlib import Path
+
+import numpy as np
+import torch
+from safetensors.torch import load_file, save_file
+
+from sahorizon.policies import load_policy
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("checkpoint", type=Path)
+    ap.add_argument("out", type=Path)
+    args = ap.parse_args()
+    args.out.mkdir(parents=True, exist_ok=True)
+    tensors = load_file(str(args.checkpoint / "model.safetensors"))
+    # network weights to float16; the normaliser's statistics stay exact
+    half = {k: (v.half() if v.dtype == torch.float32 and not k.startswith("normalizer.") else v).contiguous()
+            for k, v in tensors.items()}
+    save_file(half, str(args.out / "model.safetensors"), metadata={"format": "pt"})
+    shutil.copy(args.checkpoint / "config.json", args.out / "config.json")
+    a, b = load_policy(args.checkpoint), load_policy(args.out)
+    obs = {k: np.zeros((1, a.spec.obs_horizon, d), dtype=np.float32) for k, d in dict(a.config.obs_dims).items()}
+    ca = a.predict_chunk(obs, generator=torch.Generator().manual_seed(0)).numpy()
+    cb = b.predict_chunk(obs, generator=torch.Generator().manual_seed(0)).numpy()
+    size = (args.out / "model.safetensors").stat().st_size / 2**20
+    print(f"wrote {args.out} ({size:.1f} MiB); max |chunk difference| {np.abs(ca - cb).max():.2e}")
+
+
+if __name__ == "__main__":
+    main()
