@@ -43,3 +43,28 @@ def test_unreachable_target_keeps_the_closest_try():
 def test_bad_config():
     with pytest.raises(ValueError):
         CalibrationConfig(16, tolerance=0)
+
+
+def test_a_good_proposal_is_used_and_a_bad_one_ignored():
+    profiles = [np.full(32, 4.0)]  # answer: C in [30, 32)
+    seen = []
+
+    def measure(c):
+        seen.append(c)
+        return _measure(profiles)(c)
+
+    cal, _ = bisect_c_att(measure, CalibrationConfig(16), propose=lambda _: 31.0)
+    assert cal.converged and seen == [1.0, 31.0]
+    seen.clear()
+    cal, _ = bisect_c_att(measure, CalibrationConfig(16), propose=lambda _: -5.0)  # outside the bracket
+    assert cal.converged and seen[:3] == [1.0, 4.0, 16.0]
+
+
+def test_offline_proposal_from_logged_forecasts():
+    from sahorizon.evaluation.calibrate import offline_c_att
+    from sahorizon.evaluation.jobs import EpisodeSpec
+
+    spec = EpisodeSpec("lift", "ckpt", "sa", forecaster="f", c_att=1.0)
+    rows = [{"chunks": [{"info": {"forecast": [4.0] * 32}, "exec_horizon": 1}]}]
+    assert 30 <= offline_c_att(rows, spec, 16) < 32
+    assert offline_c_att([{"chunks": []}], spec, 16) is None

@@ -22,14 +22,30 @@ def label(
     policy: Annotated[Path | None, typer.Option(help="Policy checkpoint for --expectation policy.")] = None,
     n_samples: Annotated[int, typer.Option(help="Policy samples per step for --expectation policy.")] = 8,
     seed: Annotated[int, typer.Option(help="Seed of the policy samples.")] = 0,
-    source: Annotated[str, typer.Option(help="'scores': the estimator; 'expert': the scripted expert's ground "
-                                        "truth in the score model's space (lift, can; replays each demo).")] = "scores",
+    source: Annotated[str, typer.Option(help="'scores': the estimator (the paper's isotropic SA); 'object': the "
+                                        "estimator's SA for a disturbance that moves the object (Σ = J Jᵀ, issue D "
+                                        "variant b; default file <stem>.sa.object.hdf5); 'expert': the scripted "
+                                        "expert's ground truth in the score model's space (lift, can).")] = "scores",
 ) -> None:
     """Write SA for every demo step (in the score model's normalised feature space) to a sidecar file."""
-    from sahorizon.attention.labels import LabelOptions, label_demos
+    from sahorizon.attention.labels import LabelOptions, default_label_path, label_demos
 
-    if source not in ("scores", "expert"):
-        raise typer.BadParameter(f"--source must be 'scores' or 'expert', got {source!r}")
+    if source not in ("scores", "expert", "object"):
+        raise typer.BadParameter(f"--source must be 'scores', 'object' or 'expert', got {source!r}")
+    if source == "object":
+        from sahorizon.evaluation.directions import object_labels
+
+        bar = tqdm(desc="object-direction SA", unit="demo")
+        try:
+            path = object_labels(data, scores, out or default_label_path(data).with_suffix(".object.hdf5"),
+                                 lambda done, total: _advance(bar, done, total))
+        except (FileNotFoundError, KeyError, ValueError) as err:
+            typer.echo(f"error: {err}", err=True)
+            raise typer.Exit(2) from None
+        finally:
+            bar.close()
+        typer.echo(f"wrote {path}")
+        return
     if source == "expert":
         from sahorizon.experts.truth import expert_labels
 

@@ -23,6 +23,7 @@ def calibrate(
     episodes: Annotated[int, typer.Option(help="Calibration episodes per bisection step (global protocol).")] = 20,
     seed_start: Annotated[int, typer.Option(help="First calibration seed (keep apart from test seeds 100000+).")] = 300_000,
     tolerance: Annotated[float, typer.Option(help="Stop when the mean T_a is within T_avg ± this.")] = 0.5,
+    initial_c_att: Annotated[float, typer.Option(help="First C_att tried (a good guess saves closed-loop tries).")] = 1.0,
     gamma: Annotated[float, typer.Option(help="γ of eq. 21 (rate Att^(1/(2γ+1))).")] = 0.5,
     t_min: Annotated[int, typer.Option(help="Shortest T_a the rule may return.")] = 1,
     protocol: Annotated[str, typer.Option(help="'global' (one C_att) or 'per-episode' (the paper's: each "
@@ -40,7 +41,8 @@ def calibrate(
 
     try:
         dist = DisturbanceConfig(disturbance, trigger_distance, speed, magnitude, disturbance_seed)
-        cfg = CalibrationConfig(target_avg_horizon, tolerance, episodes=episodes, seed_start=seed_start)
+        cfg = CalibrationConfig(target_avg_horizon, tolerance, initial_c_att=initial_c_att, episodes=episodes,
+                                seed_start=seed_start)
         spec = EpisodeSpec(task, str(checkpoint), "sa", forecaster=str(forecaster), c_att=1.0, gamma=gamma,
                            t_min=t_min, disturbance=dist)
         if protocol not in ("global", "per-episode"):

@@ -136,13 +136,9 @@ class DisturbedEnv:
             self._trigger_step = self._step
         dist = self.config.speed / CONTROL_FREQ_HZ if self.config.kind == "moving" else self.config.magnitude
         delta = dist * self.push_direction()
-        sim = self.env.raw.sim
-        addr = sim.model.get_joint_qpos_addr(self._joint)[0]
-        state = self.env.get_state()
-        state[1 + addr: 1 + addr + 3] += delta  # flattened state: (time, qpos, qvel, ...)
         self._moved_steps += 1
         self._displacement += delta
-        return self.env.set_state(state)
+        return self.env.set_state(displaced_state(self.env, self.env.get_state(), delta))
 
     def _reset_record(self, seed: int) -> None:
         rng = np.random.default_rng([self.config.seed, int(seed)])
@@ -156,6 +152,17 @@ class DisturbedEnv:
         """The disturbance's settings and what it did in the current episode."""
         return {**self.config.to_dict(), "sign": self._sign, "trigger_step": self._trigger_step,
                 "moved_steps": self._moved_steps, "displacement": self._displacement.round(5).tolist()}
+
+
+def displaced_state(env: RobosuiteEnv, state: np.ndarray, delta: np.ndarray) -> np.ndarray:
+    """A copy of the flattened ``state`` ``(S,)`` with the task's object moved by ``delta`` ``(3,)`` m."""
+    joint = OBJECT_JOINTS.get(env.spec.name)
+    if joint is None:
+        raise ValueError(f"no disturbable object is defined for {env.spec.name!r}")
+    addr = env.raw.sim.model.get_joint_qpos_addr(joint)[0]
+    out = np.array(state, dtype=np.float64)
+    out[1 + addr: 1 + addr + 3] += delta  # flattened state: (time, qpos, qvel, ...)
+    return out
 
 
 def make_env(task: str, disturbance: DisturbanceConfig | None = None) -> RobosuiteEnv | DisturbedEnv:

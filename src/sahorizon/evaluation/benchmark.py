@@ -229,6 +229,10 @@ def run_calibrations(cfg: BenchmarkConfig, progress: Progress | None = None) -> 
         if progress:
             progress(name, i, len(wanted))
         cal_cfg = replace(cfg.calibration, target_avg_horizon=float(cell.horizon))
+        known = [c for k, c in done.items() if json.loads(k)["task"] == cell.task
+                 and json.loads(k)["checkpoint"] == cell.checkpoint and c.c_att > 0]
+        if known:  # same forecaster: start near a threshold already found (scaled by T_avg) rather than at 1
+            cal_cfg = replace(cal_cfg, initial_c_att=known[-1].c_att * cell.horizon / known[-1].target_avg_horizon)
         tried = None if progress is None else (
             lambda c, m, name=name, i=i: progress(f"{name}: C_att {c:.4g} -> mean T_a {m:.2f}", i, len(wanted)))
         result = calibrate(_base_spec(cfg, cell), cal_cfg, cfg.workers, cfg.threads, tried)

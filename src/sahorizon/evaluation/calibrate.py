@@ -76,11 +76,14 @@ Measure = Callable[[float], tuple[float, list[int], Any]]
 
 
 def bisect_c_att(measure: Measure, cfg: CalibrationConfig,
-                 progress: Callable[[float, float], None] | None = None) -> tuple[Calibration, Any]:
+                 progress: Callable[[float, float], None] | None = None,
+                 propose: Callable[[Any], float | None] | None = None) -> tuple[Calibration, Any]:
     """Find C_att with ``measure(c_att)[0]`` (a mean T_a) within ``cfg.tolerance`` of the target.
 
     ``measure`` returns ``(mean T_a, every chunk's T_a, payload)``; the payload of the chosen
-    try is returned alongside (e.g. the episode rows it ran).
+    try is returned alongside (e.g. the episode rows it ran). ``propose(payload)`` may suggest
+    the next C_att (e.g. solved offline on the forecasts the try logged); it is used when it
+    lies strictly inside the current bracket, else the bisection step is taken.
     """
     target = cfg.target_avg_horizon
     lo, hi = 0.0, math.inf
@@ -100,7 +103,10 @@ def bisect_c_att(measure: Measure, cfg: CalibrationConfig,
             lo = c
         else:
             hi = c
-        if math.isinf(hi):
+        guess = propose(payload) if propose is not None else None
+        if guess is not None and lo < guess < hi and guess != c:
+            c = float(guess)
+        elif math.isinf(hi):
             c = c * 4.0
         elif lo == 0.0:
             c = c / 4.0
@@ -124,14 +130,36 @@ def calibrate(spec: EpisodeSpec, cfg: CalibrationConfig, workers: int = 1, threa
         raise ValueError(f"only the sa rule has a threshold to calibrate, not {spec.rule!r}")
     seeds = list(cfg.seeds)
 
-    def measure(c_att: float) -> tuple[float, list[int], None]:
+    def measure(c_att: float) -> tuple[float, list[int], list[dict[str, Any]]]:
         rows = list(run_specs([replace(spec, c_att=c_att, seed=s) for s in seeds], workers, threads))
         mean, horizons = _pooled(rows)
-        return mean, horizons, None
+        return mean, horizons, rows
 
-    result, _ = bisect_c_att(measure, cfg, progress)
+    result, _ = bisect_c_att(measure, cfg, progress, lambda rows: offline_c_att(rows, spec, cfg.target_avg_horizon))
     result.seeds = seeds
     return result
+
+
+def offline_c_att(rows: list[dict[str, Any]], spec: EpisodeSpec, target: float) -> float | None:
+    """The C_att at which eq. 21 on the forecasts these episodes logged gives a mean T_a of ``target``.
+
+    Not the closed-loop answer (other horizons sample other chunks), but a close next guess:
+    it usually cuts the closed-loop tries from ~8 to ~3.
+    """
+    from sahorizon.horizon import sa_horizon
+
+    forecasts = [np.asarray(c["info"]["forecast"]) for r in rows for c in r["chunks"] if "forecast" in c.get("info", {})]
+    if not forecasts:
+        return None
+
+    def measure(c_att: float) -> tuple[float, list[int], None]:
+        horizons = [sa_horizon(f, c_att, spec.gamma, spec.t_min) for f in forecasts]
+        return float(np.mean(horizons)), horizons, None
+
+    rate = float(np.median(np.concatenate(forecasts) ** (1.0 / (2 * spec.gamma + 1))))
+    offline, _ = bisect_c_att(measure, CalibrationConfig(target, tolerance=0.05, max_iterations=40,
+                                                         initial_c_att=max(rate * target, 1e-9)))
+    return offline.c_att
 
 
 def calibrate_per_episode(spec: EpisodeSpec, seeds: Iterable[int], cfg: CalibrationConfig,
