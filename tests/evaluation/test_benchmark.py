@@ -68,3 +68,11 @@ def test_config_errors_name_the_problem(tiny_sa_run, tmp_path):
         BenchmarkConfig.from_dict({"out": "x", "tasks": {"lift": {"checkpoints": ["c"]}}})
     with pytest.raises(KeyError, match="Did you mean"):
         BenchmarkConfig.from_dict({"out": "x", "rules": ["fixed"], "tasks": {"lfit": {"checkpoints": ["c"]}}})
+
+
+def test_missing_inputs_are_named_before_any_work(tiny_sa_run, tmp_path):
+    checkpoint, _ = tiny_sa_run
+    cfg = _config(tmp_path, checkpoint, tmp_path / "no_forecaster")
+    with pytest.raises(FileNotFoundError, match="no_forecaster"):
+        run_benchmark(cfg)
+    assert not (tmp_path / "bench" / "results.jsonl").exists()

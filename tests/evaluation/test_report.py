@@ -42,3 +42,16 @@ def test_newcombe_interval_known_values():
     # Newcombe (1998) table II example (a): 56/70 vs 48/80 -> [0.0524, 0.3339]
     lo, hi = newcombe_interval(56, 70, 48, 80)
     assert lo == pytest.approx(0.0524, abs=1e-3) and hi == pytest.approx(0.3339, abs=1e-3)
+
+
+def test_horizon_of_the_chunk_running_when_the_disturbance_hit():
+    from sahorizon.evaluation.report import _trigger_horizon
+
+    row = _row("lift", "jumping", "sa", "a", 0, True, [])
+    row["chunks"] = [{"step": 0, "exec_horizon": 10}, {"step": 10, "exec_horizon": 3}, {"step": 13, "exec_horizon": 20}]
+    row["meta"] = {"disturbance": {"trigger_step": 12}}
+    assert _trigger_horizon(row) == 3
+    row["meta"]["disturbance"]["trigger_step"] = 13
+    assert _trigger_horizon(row) == 20
+    row["meta"]["disturbance"]["trigger_step"] = None
+    assert _trigger_horizon(row) is None

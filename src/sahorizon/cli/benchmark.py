@@ -117,6 +117,9 @@ def benchmark(
 
     try:
         path = run_benchmark(cfg, progress)
+    except (FileNotFoundError, ValueError) as err:
+        typer.echo(f"error: {err}", err=True)
+        raise typer.Exit(2) from None
     except KeyboardInterrupt:
         typer.echo("\ninterrupted; finished episodes are kept. Re-run the same command to continue.", err=True)
         raise typer.Exit(130) from None

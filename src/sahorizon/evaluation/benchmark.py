@@ -253,6 +253,17 @@ def episode_specs(cfg: BenchmarkConfig, calibrations: dict[str, Calibration]) ->
     return out
 
 
+def check_inputs(cfg: BenchmarkConfig) -> None:
+    """Every checkpoint and forecaster folder the sweep needs exists (before hours of work start)."""
+    for task, entry in cfg.tasks.items():
+        folders = [("checkpoint", c) for c in entry.checkpoints]
+        if any(r != "fixed" for r in cfg.rules) or cfg.pareto_target_avg_horizons:
+            folders.append(("forecaster", entry.forecaster))  # the config already checked it is named
+        for kind, folder in folders:
+            if not (Path(folder) / "config.json").is_file():
+                raise FileNotFoundError(f"tasks.{task}: {kind} {folder} has no config.json (train it first)")
+
+
 def _per_episode_job(args: tuple[EpisodeSpec, CalibrationConfig, int]) -> dict[str, Any]:
     spec, cal_cfg, threads = args
     return calibrate_per_episode(spec, [spec.seed], cal_cfg, threads)[0]
@@ -262,6 +273,7 @@ def run_benchmark(cfg: BenchmarkConfig, progress: Progress | None = None) -> Pat
     """Calibrate, run every missing episode, then write the tables and plots; returns ``out``."""
     from sahorizon.evaluation.report import write_report
 
+    check_inputs(cfg)
     out = Path(cfg.out)
     calibrations = run_calibrations(cfg, progress)
     results = out / "results.jsonl"

@@ -38,6 +38,7 @@ class CellSummary:
     mean_exec_horizon: float  # pooled over chunks
     samplings_per_episode: float
     mean_length: float
+    trigger_exec_horizon: float = float("nan")  # mean T_a of the chunk running when a disturbance first hit
 
     @property
     def rate(self) -> float:
@@ -67,13 +68,31 @@ def summarize_cells(rows: list[dict[str, Any]]) -> list[CellSummary]:
         rates = [float(np.mean(v)) for v in per_ckpt.values()]
         horizons = [c["exec_horizon"] for r in group for c in r["chunks"]]
         succ = sum(bool(r["success"]) for r in group)
+        at_trigger = [t for t in (_trigger_horizon(r) for r in group) if t is not None]
         out.append(CellSummary(
             task, dist, rule, horizon, protocol, len(per_ckpt), len(group), succ,
             float(np.mean(rates)), float(np.std(rates, ddof=1)) if len(rates) > 1 else 0.0,
             wilson_interval(succ, len(group)),
             float(np.mean(horizons)) if horizons else float("nan"),
-            float(np.mean([r["num_samplings"] for r in group])), float(np.mean([r["length"] for r in group]))))
+            float(np.mean([r["num_samplings"] for r in group])), float(np.mean([r["length"] for r in group])),
+            float(np.mean(at_trigger)) if at_trigger else float("nan")))
     return out
+
+
+def _trigger_horizon(row: dict[str, Any]) -> int | None:
+    """T_a of the chunk being executed when the disturbance first acted (it is blind to it until resampling).
+
+    The disturbance acts after control step ``trigger_step`` (1-based count of steps taken), so the
+    first observation that shows it is ``o_{trigger_step}``; the chunk covering that step decides
+    how long the policy keeps executing without looking.
+    """
+    trigger = row.get("meta", {}).get("disturbance", {}).get("trigger_step")
+    if trigger is None:
+        return None
+    for chunk in row["chunks"]:
+        if chunk["step"] <= trigger < chunk["step"] + chunk["exec_horizon"]:
+            return int(chunk["exec_horizon"])
+    return None
 
 
 def newcombe_interval(s1: int, n1: int, s2: int, n2: int) -> tuple[float, float]:
@@ -99,13 +118,14 @@ def differences(summaries: list[CellSummary]) -> list[Difference]:
 
 def markdown_table(summaries: list[CellSummary], diffs: list[Difference]) -> str:
     lines = ["| task | disturbance | rule | T_a / T_avg | success (mean ± std over checkpoints) | 95 % CI (pooled) "
-             "| episodes | achieved mean T_a | samplings / episode |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "| episodes | achieved mean T_a | samplings / episode | T_a when the disturbance hit |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for s in summaries:
         rule = s.rule if s.protocol == "global" else f"{s.rule} ({s.protocol})"
         lines.append(f"| {s.task} | {s.disturbance} | {rule} | {s.horizon} | {s.success_mean:.2f} ± {s.success_std:.2f} "
                      f"| [{s.ci95[0]:.2f}, {s.ci95[1]:.2f}] | {s.episodes} ({s.checkpoints} ckpt) "
-                     f"| {s.mean_exec_horizon:.2f} | {s.samplings_per_episode:.1f} |")
+                     f"| {s.mean_exec_horizon:.2f} | {s.samplings_per_episode:.1f} "
+                     f"| {'–' if np.isnan(s.trigger_exec_horizon) else f'{s.trigger_exec_horizon:.1f}'} |")
     if diffs:
         lines += ["", "| task | disturbance | T_avg | rule − fixed | difference | 95 % CI (Newcombe) |",
                   "|---|---|---|---|---|---|"]
