@@ -76,3 +76,14 @@ def test_missing_inputs_are_named_before_any_work(tiny_sa_run, tmp_path):
     with pytest.raises(FileNotFoundError, match="no_forecaster"):
         run_benchmark(cfg)
     assert not (tmp_path / "bench" / "results.jsonl").exists()
+
+
+def test_per_episode_protocol_labels_its_rows(tiny_sa_run, tmp_path):
+    checkpoint, forecaster = tiny_sa_run
+    cfg = _config(tmp_path, checkpoint, forecaster, protocol="per-episode", rules=["sa"], episodes=1,
+                  disturbances={"none": {"kind": "none"}}, pareto={})
+    out = run_benchmark(cfg)
+    (row,) = [json.loads(line) for line in (out / "results.jsonl").read_text().splitlines()]
+    assert row["protocol"] == "per-episode" and row["cell"]["protocol"] == "per-episode"
+    assert row["calibration"]["history"][0][0] == 1e12  # the T_a = T_H probe came first
+    assert "sa (per-episode)" in (out / "table.md").read_text()

@@ -23,7 +23,8 @@ def calibrate(
     episodes: Annotated[int, typer.Option(help="Calibration episodes per bisection step (global protocol).")] = 20,
     seed_start: Annotated[int, typer.Option(help="First calibration seed (keep apart from test seeds 100000+).")] = 300_000,
     tolerance: Annotated[float, typer.Option(help="Stop when the mean T_a is within T_avg ± this.")] = 0.5,
-    initial_c_att: Annotated[float, typer.Option(help="First C_att tried (a good guess saves closed-loop tries).")] = 1.0,
+    initial_c_att: Annotated[float | None, typer.Option(help="First C_att tried (default: solved offline from the "
+                                                         "forecasts of a first run at T_a = T_H).")] = None,
     gamma: Annotated[float, typer.Option(help="γ of eq. 21 (rate Att^(1/(2γ+1))).")] = 0.5,
     t_min: Annotated[int, typer.Option(help="Shortest T_a the rule may return.")] = 1,
     protocol: Annotated[str, typer.Option(help="'global' (one C_att) or 'per-episode' (the paper's: each "

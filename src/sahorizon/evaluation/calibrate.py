@@ -29,6 +29,7 @@ import numpy as np
 from sahorizon.evaluation.jobs import EpisodeSpec, run_specs
 
 CALIBRATION_SEED_START = 300_000
+NEVER = 1e12  # a C_att no forecast sum reaches over a chunk: T_a = T_H
 PROTOCOLS = ("global", "per-episode")
 
 
@@ -37,15 +38,15 @@ class CalibrationConfig:
     target_avg_horizon: float = 16.0
     tolerance: float = 0.5
     max_iterations: int = 16
-    initial_c_att: float = 1.0
+    initial_c_att: float | None = None  # None: probe first (see calibrate)
     episodes: int = 20
     seed_start: int = CALIBRATION_SEED_START
 
     def __post_init__(self) -> None:
         if self.target_avg_horizon < 1 or self.tolerance <= 0 or self.max_iterations < 1:
             raise ValueError("need target_avg_horizon >= 1, tolerance > 0 and max_iterations >= 1")
-        if self.initial_c_att <= 0 or self.episodes < 1 or self.seed_start < 0:
-            raise ValueError("need initial_c_att > 0, episodes >= 1 and seed_start >= 0")
+        if (self.initial_c_att is not None and self.initial_c_att <= 0) or self.episodes < 1 or self.seed_start < 0:
+            raise ValueError("need initial_c_att > 0 (or None), episodes >= 1 and seed_start >= 0")
 
     @property
     def seeds(self) -> range:
@@ -87,7 +88,7 @@ def bisect_c_att(measure: Measure, cfg: CalibrationConfig,
     """
     target = cfg.target_avg_horizon
     lo, hi = 0.0, math.inf
-    c = cfg.initial_c_att
+    c = 1.0 if cfg.initial_c_att is None else cfg.initial_c_att
     best: tuple[float, float, list[int], Any] | None = None
     history: list[tuple[float, float]] = []
     for _ in range(cfg.max_iterations):
@@ -135,9 +136,30 @@ def calibrate(spec: EpisodeSpec, cfg: CalibrationConfig, workers: int = 1, threa
         mean, horizons = _pooled(rows)
         return mean, horizons, rows
 
-    result, _ = bisect_c_att(measure, cfg, progress, lambda rows: offline_c_att(rows, spec, cfg.target_avg_horizon))
+    result, _ = _probe_then_bisect(measure, spec, cfg, progress)
     result.seeds = seeds
     return result
+
+
+def _probe_then_bisect(measure: Measure, spec: EpisodeSpec, cfg: CalibrationConfig,
+                       progress: Callable[[float, float], None] | None = None) -> tuple[Calibration, Any]:
+    """Bisection whose tries are steered by the forecasts each try logged (``offline_c_att``).
+
+    Without an initial guess, a first try at a threshold never crossed gives T_a = T_H: cheap
+    episodes (few samplings) whose logged forecasts give a close first guess offline; starting
+    at an arbitrary C_att instead can mean T_a = 1 episodes that cost a sampling per step.
+    """
+    probe: list[tuple[float, float]] = []
+    if cfg.initial_c_att is None:
+        mean, _, rows = measure(NEVER)
+        probe.append((NEVER, mean))
+        if progress is not None:
+            progress(NEVER, mean)
+        cfg = replace(cfg, initial_c_att=offline_c_att(_as_rows(rows), spec, cfg.target_avg_horizon) or 1.0)
+    result, payload = bisect_c_att(measure, cfg, progress,
+                                   lambda rows: offline_c_att(_as_rows(rows), spec, cfg.target_avg_horizon))
+    result.history = probe + result.history
+    return result, payload
 
 
 def offline_c_att(rows: list[dict[str, Any]], spec: EpisodeSpec, target: float) -> float | None:
@@ -162,6 +184,10 @@ def offline_c_att(rows: list[dict[str, Any]], spec: EpisodeSpec, target: float) 
     return offline.c_att
 
 
+def _as_rows(payload: Any) -> list[dict[str, Any]]:
+    return payload if isinstance(payload, list) else [payload]  # per-episode tries carry one row
+
+
 def calibrate_per_episode(spec: EpisodeSpec, seeds: Iterable[int], cfg: CalibrationConfig,
                           threads: int = 1) -> list[dict[str, Any]]:
     """The paper's protocol: each seed's episode re-run until its own mean T_a is on target.
@@ -175,7 +201,7 @@ def calibrate_per_episode(spec: EpisodeSpec, seeds: Iterable[int], cfg: Calibrat
             mean, horizons = _pooled([row])
             return mean, horizons, row
 
-        calibration, row = bisect_c_att(measure, cfg)
+        calibration, row = _probe_then_bisect(measure, spec, cfg)
         row["protocol"] = "per-episode"
         row["calibration"] = calibration.to_dict()
         rows.append(row)

@@ -82,7 +82,8 @@ def plot_pareto(summaries: list[Any], task: str, path: Path) -> Path:
         ax.set_xlabel("samplings per episode")
         ax.set_ylabel("success")
         ax.set_ylim(-0.02, 1.02)
-        ax.legend(fontsize=7)
+        if ax.lines:
+            ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
