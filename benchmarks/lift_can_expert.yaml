@@ -21,7 +21,7 @@ disturbances:
 tasks:
   lift:
     forecaster: runs/lift_forecaster_expert
-    checkpoints: [runs/lift_ddim_lr5e-4_s0/best]
+    checkpoints: [runs/lift_ddim_lr5e-4_s0/best, runs/lift_ddim_lr5e-4_s1/best]
   can:
     forecaster: runs/can_forecaster_expert
     checkpoints: [runs/can_ddim_lr5e-4_s0/best]

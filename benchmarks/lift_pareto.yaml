@@ -1,4 +1,4 @@
-# Success vs samplings per episode on Lift with the moving object (the Pareto view of issue D):
+# Success vs samplings per episode on Lift with the moving and the jumping object (the Pareto view of issue D):
 # fixed T_a in {4, 8, 16, 24} against SA at T_avg in {8, 16, 24}; 20 test episodes per point.
 #   .venv/bin/sahorizon benchmark --config benchmarks/lift_pareto.yaml
 name: lift_pareto
@@ -13,6 +13,7 @@ workers: 1
 threads: 1
 disturbances:
   moving: {kind: moving, trigger_distance: 0.06, speed: 0.05}
+  jumping: {kind: jumping, trigger_distance: 0.06, magnitude: 0.06}
 tasks:
   lift:
     forecaster: runs/lift_forecaster

@@ -9,9 +9,10 @@ from sahorizon.cli.main import app
 runner = CliRunner()
 
 
-@pytest.mark.parametrize("command", ["collect", "inspect"])
+@pytest.mark.parametrize("command", ["collect", "inspect", "eval", "calibrate", "benchmark", "train policy",
+                                     "train scores", "train forecaster", "attention label", "attention replay"])
 def test_every_command_has_help(command):
-    result = runner.invoke(app, [command, "--help"])
+    result = runner.invoke(app, [*command.split(), "--help"])
     assert result.exit_code == 0, result.output
     assert "Usage" in result.output
 

@@ -1,0 +1,33 @@
+"""`sahorizon calibrate` and `sahorizon benchmark` through the CLI, on a real (tiny) Lift run."""
+
+import json
+
+from typer.testing import CliRunner
+
+from sahorizon.cli.main import app
+
+runner = CliRunner()
+
+
+def test_calibrate_writes_the_threshold_with_the_run(tiny_sa_run, tmp_path):
+    checkpoint, forecaster = tiny_sa_run
+    out = tmp_path / "cal.json"
+    r = runner.invoke(app, ["calibrate", "--checkpoint", str(checkpoint), "--forecaster", str(forecaster),
+                            "--task", "lift", "--target-avg-horizon", "4", "--episodes", "1",
+                            "--disturbance", "jumping", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    record = json.loads(out.read_text())
+    cal = record["calibration"]
+    assert record["protocol"] == "global" and cal["seeds"] == [300000]
+    assert cal["history"][0][0] == 1e12 and cal["c_att"] > 0
+    assert record["spec"]["disturbance"]["kind"] == "jumping"
+    assert f"C_att {cal['c_att']:.6g}" in r.output
+
+
+def test_benchmark_cli_errors_name_the_file(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("out: x\ntasks: {lift: {checkpoints: [nowhere]}}\nrules: [fixed]\n")
+    r = runner.invoke(app, ["benchmark", "--config", str(bad)])
+    assert r.exit_code == 2 and "nowhere" in r.output
+    r = runner.invoke(app, ["benchmark", "--config", str(tmp_path / "missing.yaml")])
+    assert r.exit_code == 2 and "missing.yaml" in r.output
