@@ -96,7 +96,7 @@ class BenchmarkConfig:
         return range(self.seed_start, self.seed_start + self.episodes)
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any], base: Path | None = None) -> BenchmarkConfig:
+    def from_dict(cls, data: dict[str, Any]) -> BenchmarkConfig:
         data = dict(data)
         known = set(cls.__dataclass_fields__) | {"pareto", "name"}
         unknown = set(data) - known

@@ -1,0 +1,47 @@
+"""One table of the SA variants of issue D from several benchmark folders (README's closed-loop table).
+
+Each folder is a `sahorizon benchmark` output; its SA and random rows are labelled with the
+variant name given, its fixed rows are the shared baseline. Differences to fixed (Newcombe 95 %)
+use the fixed rows of the same task and disturbance.
+
+    .venv/bin/python benchmarks/variants_table.py "a (paper)=runs/bench/lift_can" \
+        "d (expert SA)=runs/bench/lift_can_expert" "b (object Σ)=runs/bench/lift_object"
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from sahorizon.evaluation.report import differences, markdown_table, summarize_cells
+
+
+def main() -> None:
+    if len(sys.argv) < 2 or any("=" not in a for a in sys.argv[1:]):
+        sys.exit(__doc__)
+    rows = []
+    for arg in sys.argv[1:]:
+        name, folder = arg.split("=", 1)
+        path = Path(folder) / "results.jsonl"
+        if not path.is_file():
+            sys.exit(f"{path} does not exist")
+        for line in path.read_text().splitlines():
+            if not line.endswith("}"):
+                continue  # a line cut off by an interrupt
+            row = json.loads(line)
+            if row["cell"]["rule"] != "fixed":
+                row["cell"] = {**row["cell"], "rule": f"{row['cell']['rule']} [{name}]"}
+            rows.append(row)
+    seen, unique = set(), []
+    for r in rows:  # a fixed episode present in several folders counts once
+        key = (json.dumps(r["cell"], sort_keys=True), r["seed"])
+        if key not in seen:
+            seen.add(key)
+            unique.append(r)
+    summaries = summarize_cells(unique)
+    print(markdown_table(summaries, differences(summaries)))
+
+
+if __name__ == "__main__":
+    main()
