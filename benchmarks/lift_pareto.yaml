@@ -6,7 +6,7 @@ out: runs/bench/lift_pareto
 target_avg_horizon: 16
 episodes: 20
 seed_start: 100000
-calibration: {episodes: 10, seed_start: 300000, tolerance: 0.5}
+calibration: {episodes: 6, seed_start: 300000, tolerance: 0.5}
 rules: [fixed, sa]
 pareto: {exec_horizons: [4, 8, 24], target_avg_horizons: [8, 24]}
 workers: 1

@@ -4,12 +4,13 @@ Each folder is a `sahorizon benchmark` output; its SA and random rows are labell
 variant name given, its fixed rows are the shared baseline. Differences to fixed (Newcombe 95 %)
 use the fixed rows of the same task and disturbance.
 
-    .venv/bin/python benchmarks/variants_table.py "a (paper)=runs/bench/lift_can" \
-        "d (expert SA)=runs/bench/lift_can_expert" "b (object Σ)=runs/bench/lift_object"
+    .venv/bin/python benchmarks/variants_table.py "a=runs/bench/lift_can" "d=runs/bench/lift_can_expert" \
+        "b=runs/bench/lift_object" --checkpoint _s0/
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 from pathlib import Path
@@ -18,10 +19,14 @@ from sahorizon.evaluation.report import differences, markdown_table, summarize_c
 
 
 def main() -> None:
-    if len(sys.argv) < 2 or any("=" not in a for a in sys.argv[1:]):
-        sys.exit(__doc__)
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("folders", nargs="+", help="NAME=FOLDER of a benchmark output")
+    ap.add_argument("--checkpoint", default="", help="keep only checkpoints whose path contains this")
+    args = ap.parse_args()
+    if any("=" not in a for a in args.folders):
+        sys.exit("each folder must be given as NAME=FOLDER")
     rows = []
-    for arg in sys.argv[1:]:
+    for arg in args.folders:
         name, folder = arg.split("=", 1)
         path = Path(folder) / "results.jsonl"
         if not path.is_file():
@@ -30,6 +35,8 @@ def main() -> None:
             if not line.endswith("}"):
                 continue  # a line cut off by an interrupt
             row = json.loads(line)
+            if args.checkpoint not in row["cell"]["checkpoint"]:
+                continue
             if row["cell"]["rule"] != "fixed":
                 row["cell"] = {**row["cell"], "rule": f"{row['cell']['rule']} [{name}]"}
             rows.append(row)
