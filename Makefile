@@ -18,10 +18,11 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
-# The whole pipeline at small scale on Lift (README: ~N min on 2 cores). Every step resumes, so an
+# The whole pipeline at small scale on Lift (~3 min on 2 cores once installed; README). Every step resumes, so an
 # interrupted demo continues where it stopped. The policy is the shipped artifacts/lift_policy
 # (POLICY=... to use your own; `make demo-policy` trains one here, ~40 min).
-DEMO := runs/demo  # benchmarks/demo.yaml reads its forecaster from here
+# benchmarks/demo.yaml reads its forecaster from DEMO, so it is fixed
+DEMO := runs/demo
 POLICY ?= artifacts/lift_policy
 demo: $(STAMP)
 	$(BIN)/sahorizon collect --task lift --episodes 60 --out $(DEMO)/lift.hdf5 --seed 0 --workers 2

@@ -160,7 +160,7 @@ def write_report(cfg: Any, rows: list[dict[str, Any]], calibrations: list[dict[s
     for c in calibrations:
         k, cal = c["key"], c["calibration"]
         header.append(f"- C_att {k['task']}/{k['disturbance']}/T_avg {k['target_avg_horizon']} "
-                      f"({Path(k['checkpoint']).parent.name}): {cal['c_att']:.4g}, calibration mean T_a "
+                      f"({_run_name(k['checkpoint'])}): {cal['c_att']:.4g}, calibration mean T_a "
                       f"{cal['mean_exec_horizon']:.2f}{'' if cal['converged'] else ' (NOT converged)'}")
     md.write_text("\n".join(header) + "\n\n" + markdown_table(summaries, diffs))
     csv_path = out / "table.csv"
@@ -168,3 +168,9 @@ def write_report(cfg: Any, rows: list[dict[str, Any]], calibrations: list[dict[s
     paths = {"table.md": md, "table.csv": csv_path}
     paths.update(plot_all(rows, summaries, out / "plots"))
     return paths
+
+
+def _run_name(checkpoint: str) -> str:
+    """``runs/lift_s0/best`` -> ``lift_s0``; a checkpoint folder of its own keeps its name."""
+    path = Path(checkpoint)
+    return path.parent.name if path.name in ("best", "final") or path.name.startswith("step_") else path.name
