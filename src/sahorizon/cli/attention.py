@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated
 
@@ -35,29 +36,13 @@ def label(
     if source == "object":
         from sahorizon.evaluation.directions import object_labels
 
-        bar = tqdm(desc="object-direction SA", unit="demo")
-        try:
-            path = object_labels(data, scores, out or default_label_path(data).with_suffix(".object.hdf5"),
-                                 lambda done, total: _advance(bar, done, total))
-        except (FileNotFoundError, KeyError, ValueError) as err:
-            typer.echo(f"error: {err}", err=True)
-            raise typer.Exit(2) from None
-        finally:
-            bar.close()
-        typer.echo(f"wrote {path}")
+        out = out or default_label_path(data).with_suffix(".object.hdf5")
+        _write_with_bar("object-direction SA", lambda progress: object_labels(data, scores, out, progress))
         return
     if source == "expert":
         from sahorizon.experts.truth import expert_labels
 
-        bar = tqdm(desc="replay expert", unit="demo")
-        try:
-            path, _ = expert_labels(data, scores, out, norm, progress=lambda done, total: _advance(bar, done, total))
-        except (FileNotFoundError, KeyError, ValueError) as err:
-            typer.echo(f"error: {err}", err=True)
-            raise typer.Exit(2) from None
-        finally:
-            bar.close()
-        typer.echo(f"wrote {path}")
+        _write_with_bar("replay expert", lambda progress: expert_labels(data, scores, out, norm, progress=progress)[0])
         return
 
     try:
@@ -69,9 +54,14 @@ def label(
         from sahorizon.policies import load_policy
 
         chunk_policy = load_policy(policy)
-    bar = tqdm(desc="label", unit="demo")
+    _write_with_bar("label", lambda progress: label_demos(data, scores, out, options, chunk_policy, progress))
+
+
+def _write_with_bar(desc: str, write: Callable[[Callable[[int, int], None]], Path]) -> None:
+    """Run ``write(progress)`` under a per-demo progress bar; known errors exit 2 with their message."""
+    bar = tqdm(desc=desc, unit="demo")
     try:
-        path = label_demos(data, scores, out, options, chunk_policy, lambda done, total: _advance(bar, done, total))
+        path = write(lambda done, total: _advance(bar, done, total))
     except (FileNotFoundError, KeyError, ValueError) as err:
         typer.echo(f"error: {err}", err=True)
         raise typer.Exit(2) from None

@@ -38,7 +38,7 @@ def calibrate(
     from sahorizon.envs.disturbance import DisturbanceConfig
     from sahorizon.evaluation.calibrate import CalibrationConfig, calibrate_per_episode
     from sahorizon.evaluation.calibrate import calibrate as run
-    from sahorizon.evaluation.jobs import EpisodeSpec, json_default
+    from sahorizon.evaluation.jobs import EpisodeSpec, append_jsonl, json_default
 
     try:
         dist = DisturbanceConfig(disturbance, trigger_distance, speed, magnitude, disturbance_seed)
@@ -54,10 +54,8 @@ def calibrate(
     if protocol == "per-episode":
         path = out or checkpoint.resolve().parent / "calibrations" / f"{stem}_per-episode.jsonl"
         path.parent.mkdir(parents=True, exist_ok=True)
-        with path.open("a") as fh:
-            for seed in tqdm(list(cfg.seeds), desc="per-episode calibration", unit="ep"):
-                row = calibrate_per_episode(spec.with_seed(seed), [seed], cfg, threads)[0]
-                fh.write(json.dumps(row, default=json_default) + "\n")
+        for seed in tqdm(list(cfg.seeds), desc="per-episode calibration", unit="ep"):
+            append_jsonl(path, calibrate_per_episode(spec.with_seed(seed), [seed], cfg, threads)[0])
         typer.echo(f"wrote {path} (results labelled protocol: per-episode)")
         return
     bar = tqdm(desc="bisect C_att", unit="try")

@@ -40,7 +40,7 @@ from sahorizon.envs.disturbance import DisturbanceConfig
 from sahorizon.evaluation.calibrate import (PROTOCOLS, Calibration, CalibrationConfig, calibrate,
                                             calibrate_per_episode)
 from sahorizon.evaluation.evaluate import TEST_SEED_START
-from sahorizon.evaluation.jobs import RULE_NAMES, EpisodeSpec, json_default, run_specs
+from sahorizon.evaluation.jobs import RULE_NAMES, EpisodeSpec, append_jsonl, run_specs
 
 
 @dataclass(frozen=True)
@@ -200,12 +200,6 @@ def _read_jsonl(path: Path) -> list[dict[str, Any]]:
     return rows
 
 
-def _append(path: Path, row: dict[str, Any]) -> None:
-    with path.open("a+b") as fh:
-        cut = fh.tell() > 0 and (fh.seek(-1, 2), fh.read(1))[1] != b"\n"  # a line an interrupt cut off
-        fh.write((("\n" if cut else "") + json.dumps(row, default=json_default) + "\n").encode())
-
-
 Progress = Callable[[str, int, int], None]
 
 
@@ -215,14 +209,11 @@ def run_calibrations(cfg: BenchmarkConfig, progress: Progress | None = None) -> 
     out.mkdir(parents=True, exist_ok=True)
     path = out / "calibration.jsonl"
     done = {json.dumps(r["key"], sort_keys=True): Calibration.from_dict(r["calibration"]) for r in _read_jsonl(path)}
-    wanted = []
+    wanted: dict[str, Cell] = {}  # one calibration per key; sa and random cells of a key share it
     for cell in cells(cfg):
         if cell.rule in ("sa", "random"):
-            key = json.dumps(_calibration_key(cell), sort_keys=True)
-            if key not in [json.dumps(_calibration_key(c), sort_keys=True) for c in wanted]:
-                wanted.append(cell)
-    for i, cell in enumerate(wanted):
-        key = json.dumps(_calibration_key(cell), sort_keys=True)
+            wanted.setdefault(json.dumps(_calibration_key(cell), sort_keys=True), cell)
+    for i, (key, cell) in enumerate(wanted.items()):
         if key in done:
             continue
         name = f"calibrate {cell.task}/{cell.disturbance}/T_avg {cell.horizon}"
@@ -236,7 +227,7 @@ def run_calibrations(cfg: BenchmarkConfig, progress: Progress | None = None) -> 
         tried = None if progress is None else (
             lambda c, m, name=name, i=i: progress(f"{name}: C_att {c:.4g} -> mean T_a {m:.2f}", i, len(wanted)))
         result = calibrate(_base_spec(cfg, cell), cal_cfg, cfg.workers, cfg.threads, tried)
-        _append(path, {"key": _calibration_key(cell), "calibration": result.to_dict()})
+        append_jsonl(path, {"key": _calibration_key(cell), "calibration": result.to_dict()})
         done[key] = result
     return done
 
@@ -286,7 +277,7 @@ def run_benchmark(cfg: BenchmarkConfig, progress: Progress | None = None) -> Pat
     total, finished = len(todo), 0
     for row in run_specs([s for _, s in regular], cfg.workers, cfg.threads):
         cell = by_identity[(json.dumps(row["spec"], sort_keys=True), row["seed"])]
-        _append(results, {"cell": _cell_record(cfg, cell), **row})
+        append_jsonl(results, {"cell": _cell_record(cfg, cell), **row})
         finished += 1
         if progress:
             progress("episodes", finished, total)
@@ -297,7 +288,7 @@ def run_benchmark(cfg: BenchmarkConfig, progress: Progress | None = None) -> Pat
         pool = mp.get_context("spawn").Pool(cfg.workers)
         try:
             for (cell, _), row in zip(per_episode, pool.imap(_per_episode_job, jobs)):
-                _append(results, {"cell": _cell_record(cfg, cell), **row})
+                append_jsonl(results, {"cell": _cell_record(cfg, cell), **row})
                 finished += 1
                 if progress:
                     progress("episodes (per-episode calibration)", finished, total)

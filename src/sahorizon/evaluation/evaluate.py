@@ -142,7 +142,7 @@ def eval_specs(cfg: EvalConfig, seeds: list[int]) -> list[Any]:
 def evaluate(cfg: EvalConfig, out: Path, progress: Callable[[dict[str, Any]], None] | None = None
              ) -> tuple[EvalSummary, list[dict[str, Any]]]:
     """Run the missing seeds of ``cfg`` and append them to ``out``; returns the summary of all."""
-    from sahorizon.evaluation.jobs import json_default, run_specs
+    from sahorizon.evaluation.jobs import append_jsonl, run_specs
 
     out.parent.mkdir(parents=True, exist_ok=True)
     done = read_results(out, cfg.identity())
@@ -150,13 +150,11 @@ def evaluate(cfg: EvalConfig, out: Path, progress: Callable[[dict[str, Any]], No
     rows = [r for r in done if r["seed"] in wanted]
     done_seeds = {r["seed"] for r in rows}
     todo = [s for s in cfg.seeds if s not in done_seeds]
-    with out.open("a") as fh:
-        for row in run_specs(eval_specs(cfg, todo), cfg.workers, cfg.threads) if todo else iter(()):
-            row["eval"] = cfg.identity()
-            fh.write(json.dumps(row, default=json_default) + "\n")
-            fh.flush()
-            rows.append(row)
-            if progress:
-                progress(row)
+    for row in run_specs(eval_specs(cfg, todo), cfg.workers, cfg.threads) if todo else iter(()):
+        row["eval"] = cfg.identity()
+        append_jsonl(out, row)
+        rows.append(row)
+        if progress:
+            progress(row)
     rows.sort(key=lambda r: r["seed"])
     return summarize(rows), rows

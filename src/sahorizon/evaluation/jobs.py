@@ -8,6 +8,7 @@ once and reuse them across episodes.
 
 from __future__ import annotations
 
+import json
 import multiprocessing as mp
 from collections.abc import Iterable, Iterator
 from dataclasses import asdict, dataclass, field, replace
@@ -146,3 +147,10 @@ def json_default(x: Any) -> Any:
     if isinstance(x, np.generic):
         return x.item()
     raise TypeError(f"cannot write {type(x).__name__} to JSON")
+
+
+def append_jsonl(path: Path, row: dict[str, Any]) -> None:
+    """Append one JSON line; a last line an interrupt cut off is closed first, so it stays alone."""
+    with path.open("a+b") as fh:
+        cut = fh.tell() > 0 and (fh.seek(-1, 2), fh.read(1))[1] != b"\n"
+        fh.write((("\n" if cut else "") + json.dumps(row, default=json_default) + "\n").encode())
