@@ -40,7 +40,7 @@ from sahorizon.envs.disturbance import DisturbanceConfig
 from sahorizon.evaluation.calibrate import (PROTOCOLS, Calibration, CalibrationConfig, calibrate,
                                             calibrate_per_episode)
 from sahorizon.evaluation.evaluate import TEST_SEED_START
-from sahorizon.evaluation.jobs import RULE_NAMES, EpisodeSpec, append_jsonl, run_specs
+from sahorizon.evaluation.jobs import RULE_NAMES, EpisodeSpec, append_jsonl, read_jsonl, run_specs
 
 
 @dataclass(frozen=True)
@@ -188,18 +188,6 @@ def _base_spec(cfg: BenchmarkConfig, cell: Cell) -> EpisodeSpec:
                        disturbance=cfg.disturbances[cell.disturbance], max_steps=cfg.max_steps)
 
 
-def _read_jsonl(path: Path) -> list[dict[str, Any]]:
-    if not path.exists():
-        return []
-    rows = []
-    for line in path.read_text().splitlines():
-        try:
-            rows.append(json.loads(line))
-        except json.JSONDecodeError:
-            continue  # a line cut off by an interrupt; its work is redone
-    return rows
-
-
 Progress = Callable[[str, int, int], None]
 
 
@@ -208,7 +196,7 @@ def run_calibrations(cfg: BenchmarkConfig, progress: Progress | None = None) -> 
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     path = out / "calibration.jsonl"
-    done = {json.dumps(r["key"], sort_keys=True): Calibration.from_dict(r["calibration"]) for r in _read_jsonl(path)}
+    done = {json.dumps(r["key"], sort_keys=True): Calibration.from_dict(r["calibration"]) for r in read_jsonl(path)}
     wanted: dict[str, Cell] = {}  # one calibration per key; sa and random cells of a key share it
     for cell in cells(cfg):
         if cell.rule in ("sa", "random"):
@@ -268,7 +256,7 @@ def run_benchmark(cfg: BenchmarkConfig, progress: Progress | None = None) -> Pat
     out = Path(cfg.out)
     calibrations = run_calibrations(cfg, progress)
     results = out / "results.jsonl"
-    done = {(json.dumps(r["cell"], sort_keys=True), r["seed"]) for r in _read_jsonl(results)}
+    done = {(json.dumps(r["cell"], sort_keys=True), r["seed"]) for r in read_jsonl(results)}
     todo = [(cell, spec) for cell, spec in episode_specs(cfg, calibrations)
             if (json.dumps(_cell_record(cfg, cell), sort_keys=True), spec.seed) not in done]
     by_identity = {(json.dumps(spec.identity(), sort_keys=True), spec.seed): cell for cell, spec in todo}
@@ -295,7 +283,7 @@ def run_benchmark(cfg: BenchmarkConfig, progress: Progress | None = None) -> Pat
         finally:
             pool.terminate()
             pool.join()
-    write_report(cfg, _read_jsonl(results), _read_jsonl(out / "calibration.jsonl"))
+    write_report(cfg, read_jsonl(results), read_jsonl(out / "calibration.jsonl"))
     return out
 
 

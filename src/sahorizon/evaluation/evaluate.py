@@ -8,7 +8,6 @@ checkpoint-selection seeds that training uses (``SELECTION_SEED_START``).
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -101,17 +100,10 @@ def summarize(results: list[dict[str, Any]]) -> EvalSummary:
 
 def read_results(path: Path, identity: dict[str, Any] | None = None) -> list[dict[str, Any]]:
     """Result lines of ``path``; lines of another evaluation (different identity) are refused."""
-    if not path.exists():
-        return []
+    from sahorizon.evaluation.jobs import iter_jsonl
+
     out = []
-    for lineno, line in enumerate(path.read_text().splitlines(), 1):
-        if not line.strip():
-            continue
-        try:
-            row = json.loads(line)
-        except json.JSONDecodeError:
-            # A line cut off by an interrupt is dropped (and its seed re-run); say so if mid-file.
-            continue
+    for lineno, row in iter_jsonl(path):
         if identity is not None and row.get("eval") != identity:
             raise ValueError(f"{path}:{lineno}: holds results of another evaluation "
                              f"({row.get('eval')}); use a new --out or delete it")

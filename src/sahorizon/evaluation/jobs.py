@@ -149,6 +149,27 @@ def json_default(x: Any) -> Any:
     raise TypeError(f"cannot write {type(x).__name__} to JSON")
 
 
+def iter_jsonl(path: Path) -> Iterator[tuple[int, dict[str, Any]]]:
+    """(line number, row) of every whole JSON line of ``path`` (none if it does not exist).
+
+    A line an interrupt cut off is skipped: its work is redone by whoever resumes.
+    """
+    if not path.exists():
+        return
+    for lineno, line in enumerate(path.read_text().splitlines(), 1):
+        if not line.strip():
+            continue
+        try:
+            yield lineno, json.loads(line)
+        except json.JSONDecodeError:
+            continue
+
+
+def read_jsonl(path: Path) -> list[dict[str, Any]]:
+    """The whole JSON lines of ``path`` (see ``iter_jsonl``)."""
+    return [row for _, row in iter_jsonl(path)]
+
+
 def append_jsonl(path: Path, row: dict[str, Any]) -> None:
     """Append one JSON line; a last line an interrupt cut off is closed first, so it stays alone."""
     with path.open("a+b") as fh:
