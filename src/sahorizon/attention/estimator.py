@@ -32,18 +32,13 @@ from typing import Any
 
 import numpy as np
 import torch
-from safetensors.torch import load_file, save_file
 
 from sahorizon.attention.score import ScoreNet, ScoreNetConfig
 from sahorizon.data.normalizer import MinMaxNormalizer
+from sahorizon.model_dir import WEIGHTS_FILE, CheckpointError, load_model_dir, save_model_dir
 from sahorizon.policies._config import check_fields
 from sahorizon.training.schedule import warmup_cosine
 from sahorizon.training.state import STATE_JSON, load_train_state, save_train_state
-
-CONFIG_FILE = "config.json"
-WEIGHTS_FILE = "model.safetensors"
-FORMAT_VERSION = 1
-
 
 @dataclass(frozen=True)
 class EstimatorConfig:
@@ -313,37 +308,22 @@ class SpatialAttentionEstimator:
     # ------------------------------------------------------------------ persistence
 
     def save(self, directory: str | Path) -> Path:
-        """``model.safetensors`` (weights + ``normalizer.*`` statistics) and ``config.json``."""
-        directory = Path(directory)
-        directory.mkdir(parents=True, exist_ok=True)
-        tensors = {k: v.detach().cpu().contiguous() for k, v in self.net.state_dict().items()}
-        tensors.update({f"normalizer.{k}": v.contiguous() for k, v in self.normalizer.state_dict().items()})
-        save_file(tensors, str(directory / WEIGHTS_FILE), metadata={"format": "pt"})
-        report = asdict(self.report)
-        meta = {"format_version": FORMAT_VERSION, "estimator": self.config.to_dict(),
-                "score_net": self.net.config.to_dict(), "report": report}
-        (directory / CONFIG_FILE).write_text(json.dumps(meta, indent=2) + "\n")
-        return directory
+        """A model folder (:mod:`sahorizon.model_dir`): the score net, the normaliser, the fit report."""
+        meta = {"estimator": self.config.to_dict(), "score_net": self.net.config.to_dict(),
+                "report": asdict(self.report)}
+        return save_model_dir(directory, self.net.state_dict(), self.normalizer.state_dict(), meta)
 
     @classmethod
     def load(cls, directory: str | Path) -> SpatialAttentionEstimator:
-        directory = Path(directory)
-        for name in (CONFIG_FILE, WEIGHTS_FILE):
-            if not (directory / name).is_file():
-                raise FileNotFoundError(f"score model {directory} lacks {name}")
-        meta = json.loads((directory / CONFIG_FILE).read_text())
-        if meta.get("format_version") != FORMAT_VERSION:
-            raise ValueError(f"{directory / CONFIG_FILE}: format_version {meta.get('format_version')!r}, "
-                             f"this library reads {FORMAT_VERSION}")
+        meta, weights, norm = load_model_dir(directory, "score model", required=("estimator", "score_net", "report"),
+                                             hint=" (train one with `sahorizon train scores`)")
         config = EstimatorConfig.from_dict(meta["estimator"])
         net = ScoreNet(ScoreNetConfig.from_dict(meta["score_net"]))
-        tensors = load_file(str(directory / WEIGHTS_FILE))
-        norm = {k[len("normalizer."):]: v for k, v in tensors.items() if k.startswith("normalizer.")}
-        net.load_state_dict({k: v for k, v in tensors.items() if not k.startswith("normalizer.")}, strict=True)
+        net.load_state_dict(weights, strict=True)
         normalizer = MinMaxNormalizer.from_state_dict(norm)
         if normalizer.dims != {"obs": net.config.obs_dim, "action": net.config.cond_dim}:
-            raise ValueError(f"{directory / WEIGHTS_FILE}: normaliser widths {normalizer.dims} do not fit the "
-                             f"score net (obs {net.config.obs_dim}, action {net.config.cond_dim})")
+            raise CheckpointError(f"{Path(directory) / WEIGHTS_FILE}: normaliser widths {normalizer.dims} do not "
+                                  f"fit the score net (obs {net.config.obs_dim}, action {net.config.cond_dim})")
         r = meta["report"]
         report = FitReport(heldout=[HeldoutRow(**row) for row in r["heldout"]], label_sigma=r["label_sigma"],
                            chosen_by=r["chosen_by"], train_rows=r["train_rows"], valid_rows=r["valid_rows"],

@@ -16,24 +16,19 @@ and ``config.json`` (the config and the feature map), loadable without training 
 
 from __future__ import annotations
 
-import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
-from safetensors.torch import load_file, save_file
 from torch import nn
 
 from sahorizon.attention.features import FeatureMap
 from sahorizon.data.normalizer import MinMaxNormalizer
 from sahorizon.data.rotation import actions_to_rot6d
+from sahorizon.model_dir import load_model_dir, save_model_dir
 from sahorizon.policies._config import check_fields
-
-CONFIG_FILE = "config.json"
-WEIGHTS_FILE = "model.safetensors"
-FORMAT_VERSION = 1
 
 
 @dataclass(frozen=True)
@@ -118,28 +113,15 @@ class Forecaster(nn.Module):
     # ------------------------------------------------------------------ persistence
 
     def save(self, directory: str | Path) -> Path:
-        directory = Path(directory)
-        directory.mkdir(parents=True, exist_ok=True)
-        tensors = {k: v.detach().cpu().contiguous() for k, v in self.state_dict().items()}
-        tensors.update({f"normalizer.{k}": v.contiguous() for k, v in self.normalizer.state_dict().items()})
-        save_file(tensors, str(directory / WEIGHTS_FILE), metadata={"format": "pt"})
-        meta = {"format_version": FORMAT_VERSION, "config": self.config.to_dict(), "features": self.features.to_dict()}
-        (directory / CONFIG_FILE).write_text(json.dumps(meta, indent=2) + "\n")
-        return directory
+        """A model folder (:mod:`sahorizon.model_dir`): the net with its target statistics, the feature map."""
+        meta = {"config": self.config.to_dict(), "features": self.features.to_dict()}
+        return save_model_dir(directory, self.state_dict(), self.normalizer.state_dict(), meta)
 
     @classmethod
     def load(cls, directory: str | Path) -> Forecaster:
-        directory = Path(directory)
-        for name in (CONFIG_FILE, WEIGHTS_FILE):
-            if not (directory / name).is_file():
-                raise FileNotFoundError(f"forecaster {directory} lacks {name} (train it with `sahorizon train forecaster`)")
-        meta = json.loads((directory / CONFIG_FILE).read_text())
-        if meta.get("format_version") != FORMAT_VERSION:
-            raise ValueError(f"{directory / CONFIG_FILE}: format_version {meta.get('format_version')!r}, "
-                             f"this library reads {FORMAT_VERSION}")
-        tensors = load_file(str(directory / WEIGHTS_FILE))
-        norm = MinMaxNormalizer.from_state_dict({k[11:]: v for k, v in tensors.items() if k.startswith("normalizer.")})
-        weights = {k: v for k, v in tensors.items() if not k.startswith("normalizer.")}
+        meta, weights, norm_state = load_model_dir(directory, "forecaster", required=("config", "features"),
+                                                   hint=" (train it with `sahorizon train forecaster`)")
+        norm = MinMaxNormalizer.from_state_dict(norm_state)
         model = cls(ForecasterConfig.from_dict(meta["config"]), FeatureMap.from_dict(meta["features"]), norm,
                     weights["target_stats"])
         model.load_state_dict(weights, strict=True)

@@ -1,50 +1,27 @@
-"""Policy checkpoints: ``model.safetensors`` + ``config.json``, loadable without training code.
+"""Policy checkpoints: a model folder (:mod:`sahorizon.model_dir`) naming the policy class.
 
-Layout of a checkpoint directory::
-
-    config.json        {"policy": "<name in POLICIES>", "config": {...}, "format_version": 1}
-    model.safetensors  network weights (state_dict keys) and the normaliser's statistics
-                       under "normalizer.<field>.min" / "normalizer.<field>.max"
-
-Why this shape: tensors and JSON only, so loading never runs pickled code (DESIGN.md,
-"Checkpoints"), and the statistics cannot be separated from the weights they were trained
-with (style 8). A policy class is checkpointable when it is an ``nn.Module`` registered in
-``POLICIES`` with class attributes ``name`` and ``config_class`` (``from_dict``), instance
-attributes ``config`` (``to_dict``) and ``normalizer``, and ``__init__(config, normalizer)``.
+``config.json`` holds ``{"policy": "<name in POLICIES>", "config": {...}, "format_version": 1}``;
+``model.safetensors`` the network weights and the normaliser's statistics. A policy class is
+checkpointable when it is an ``nn.Module`` registered in ``POLICIES`` with class attributes
+``name`` and ``config_class`` (``from_dict``), instance attributes ``config`` (``to_dict``) and
+``normalizer``, and ``__init__(config, normalizer)``.
 """
 
 from __future__ import annotations
 
-import json
-import os
-import tempfile
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
 
 import torch
-from safetensors import SafetensorError
-from safetensors.torch import load_file, save_file
 from torch import nn
 
 from sahorizon.data.normalizer import MinMaxNormalizer
+from sahorizon.model_dir import CONFIG_FILE, WEIGHTS_FILE, CheckpointError, load_model_dir, save_model_dir
 
-FORMAT_VERSION = 1
-CONFIG_FILE = "config.json"
-WEIGHTS_FILE = "model.safetensors"
-NORMALIZER_PREFIX = "normalizer."
-
-
-class CheckpointError(ValueError):
-    """A checkpoint file exists but does not describe a loadable policy."""
+__all__ = ["CheckpointError", "load_policy", "save_policy"]
 
 
 def save_policy(policy: nn.Module, directory: str | Path) -> Path:
-    """Write ``policy`` to ``directory`` (created if needed); returns the directory.
-
-    Files are written to temporaries and renamed, so a reader never sees half a file.
-    """
+    """Write ``policy`` to ``directory`` (created if needed); returns the directory."""
     from sahorizon.policies import POLICIES  # the registry imports this module
 
     name = getattr(type(policy), "name", None)
@@ -53,22 +30,8 @@ def save_policy(policy: nn.Module, directory: str | Path) -> Path:
             f"{type(policy).__name__} is not registered in sahorizon.policies.POLICIES under its name {name!r}; "
             "a checkpoint of it could not be loaded"
         )
-    tensors: dict[str, torch.Tensor] = {}
-    for key, value in policy.state_dict().items():
-        if key.startswith(NORMALIZER_PREFIX):
-            raise ValueError(f"weight name {key!r} collides with the reserved prefix {NORMALIZER_PREFIX!r}")
-        tensors[key] = value.detach().to("cpu", copy=True).contiguous()
-    for key, value in policy.normalizer.state_dict().items():
-        tensors[NORMALIZER_PREFIX + key] = value.detach().to("cpu", copy=True).contiguous()
-    meta = {"policy": name, "config": policy.config.to_dict(), "format_version": FORMAT_VERSION}
-
-    directory = Path(directory)
-    directory.mkdir(parents=True, exist_ok=True)
-    with _atomic(directory / WEIGHTS_FILE) as tmp:
-        save_file(tensors, str(tmp), metadata={"format": "pt"})
-    with _atomic(directory / CONFIG_FILE) as tmp:
-        tmp.write_text(json.dumps(meta, indent=2) + "\n")
-    return directory
+    return save_model_dir(directory, policy.state_dict(), policy.normalizer.state_dict(),
+                          {"policy": name, "config": policy.config.to_dict()})
 
 
 def load_policy(directory: str | Path, device: str | torch.device = "cpu") -> nn.Module:
@@ -81,28 +44,13 @@ def load_policy(directory: str | Path, device: str | torch.device = "cpu") -> nn
     from sahorizon.policies import get_policy_class  # the registry imports this module
 
     directory = Path(directory)
+    meta, weights, norm_state = load_model_dir(directory, "policy checkpoint", required=("policy", "config"))
     config_path, weights_path = directory / CONFIG_FILE, directory / WEIGHTS_FILE
-    if not directory.is_dir():
-        raise FileNotFoundError(f"policy checkpoint directory {directory} does not exist")
-    for path in (config_path, weights_path):
-        if not path.is_file():
-            raise FileNotFoundError(f"policy checkpoint {directory} lacks {path.name} (expected {path})")
-
-    meta = _read_meta(config_path)
     try:
         cls = get_policy_class(meta["policy"])
         config = cls.config_class.from_dict(meta["config"])
     except (ValueError, TypeError, KeyError) as e:
         raise CheckpointError(f"{config_path}: {_message(e)}") from e
-
-    try:
-        tensors = load_file(str(weights_path))
-    except (SafetensorError, OSError) as e:
-        raise CheckpointError(f"{weights_path}: not a readable safetensors file ({e})") from e
-    norm_state = {k[len(NORMALIZER_PREFIX) :]: v for k, v in tensors.items() if k.startswith(NORMALIZER_PREFIX)}
-    weights = {k: v for k, v in tensors.items() if not k.startswith(NORMALIZER_PREFIX)}
-    if not norm_state:
-        raise CheckpointError(f"{weights_path}: no normaliser statistics ({NORMALIZER_PREFIX}* tensors)")
     try:
         policy = cls(config, MinMaxNormalizer.from_state_dict(norm_state))
     except (ValueError, TypeError, KeyError) as e:
@@ -111,21 +59,6 @@ def load_policy(directory: str | Path, device: str | torch.device = "cpu") -> nn
     _check_weights(policy.state_dict(), weights, weights_path)
     policy.load_state_dict(weights, strict=True)
     return policy.to(device).eval()
-
-
-def _read_meta(path: Path) -> dict[str, Any]:
-    try:
-        meta = json.loads(path.read_text())
-    except json.JSONDecodeError as e:
-        raise CheckpointError(f"{path}: not valid JSON ({e})") from e
-    if not isinstance(meta, dict):
-        raise CheckpointError(f"{path}: expected a JSON object, got {type(meta).__name__}")
-    missing = [k for k in ("policy", "config", "format_version") if k not in meta]
-    if missing:
-        raise CheckpointError(f"{path}: lacks {', '.join(missing)}")
-    if meta["format_version"] != FORMAT_VERSION:
-        raise CheckpointError(f"{path}: format_version {meta['format_version']!r}; this library reads {FORMAT_VERSION}")
-    return meta
 
 
 def _check_weights(expected: dict[str, torch.Tensor], found: dict[str, torch.Tensor], path: Path) -> None:
@@ -148,17 +81,3 @@ def _check_weights(expected: dict[str, torch.Tensor], found: dict[str, torch.Ten
 def _message(e: BaseException) -> str:
     # KeyError's str() is the repr of its argument; show the message itself.
     return str(e.args[0]) if isinstance(e, KeyError) and e.args else str(e)
-
-
-@contextmanager
-def _atomic(target: Path) -> Iterator[Path]:
-    """Yield a temporary path beside ``target``; rename it onto ``target`` on success."""
-    fd, name = tempfile.mkstemp(prefix=f".{target.name}.", dir=target.parent)
-    os.close(fd)
-    tmp = Path(name)
-    try:
-        yield tmp
-        os.chmod(tmp, 0o644)  # mkstemp makes it owner-only
-        os.replace(tmp, target)
-    finally:
-        tmp.unlink(missing_ok=True)
