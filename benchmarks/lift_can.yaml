@@ -24,4 +24,4 @@ tasks:
     checkpoints: [runs/lift_ddim_lr5e-4_s0/best, runs/lift_ddim_lr5e-4_s1/best]
   can:
     forecaster: runs/can_forecaster
-    checkpoints: [runs/can_ddim_lr5e-4_s0/best]
+    checkpoints: [runs/can_ddim_lr5e-4_s0/best, runs/can_ddim_lr5e-4_s1/best]

@@ -44,14 +44,15 @@ def test_newcombe_interval_known_values():
     assert lo == pytest.approx(0.0524, abs=1e-3) and hi == pytest.approx(0.3339, abs=1e-3)
 
 
-def test_horizon_of_the_chunk_running_when_the_disturbance_hit():
-    from sahorizon.evaluation.report import _trigger_horizon
+def test_horizon_and_delay_of_the_chunk_running_when_the_disturbance_hit():
+    from sahorizon.evaluation.report import _trigger_horizon, reaction_delay
 
     row = _row("lift", "jumping", "sa", "a", 0, True, [])
     row["chunks"] = [{"step": 0, "exec_horizon": 10}, {"step": 10, "exec_horizon": 3}, {"step": 13, "exec_horizon": 20}]
     row["meta"] = {"disturbance": {"trigger_step": 12}}
     assert _trigger_horizon(row) == 3
+    assert reaction_delay(row) == 1  # o_12 shows it; the next chunk is sampled from o_13
     row["meta"]["disturbance"]["trigger_step"] = 13
-    assert _trigger_horizon(row) == 20
+    assert _trigger_horizon(row) == 20 and reaction_delay(row) == 20
     row["meta"]["disturbance"]["trigger_step"] = None
-    assert _trigger_horizon(row) is None
+    assert _trigger_horizon(row) is None and reaction_delay(row) is None

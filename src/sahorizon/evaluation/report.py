@@ -80,19 +80,32 @@ def summarize_cells(rows: list[dict[str, Any]]) -> list[CellSummary]:
 
 
 def _trigger_horizon(row: dict[str, Any]) -> int | None:
-    """T_a of the chunk being executed when the disturbance first acted (it is blind to it until resampling).
+    chunk = trigger_chunk(row)
+    return None if chunk is None else int(chunk["exec_horizon"])
+
+
+def trigger_chunk(row: dict[str, Any]) -> dict[str, Any] | None:
+    """The chunk being executed when the disturbance first acted (it is blind to it until resampling).
 
     The disturbance acts after control step ``trigger_step`` (1-based count of steps taken), so the
     first observation that shows it is ``o_{trigger_step}``; the chunk covering that step decides
-    how long the policy keeps executing without looking.
+    how long the policy keeps executing without looking. None if the disturbance never acted.
     """
     trigger = row.get("meta", {}).get("disturbance", {}).get("trigger_step")
     if trigger is None:
         return None
     for chunk in row["chunks"]:
         if chunk["step"] <= trigger < chunk["step"] + chunk["exec_horizon"]:
-            return int(chunk["exec_horizon"])
+            return chunk
     return None
+
+
+def reaction_delay(row: dict[str, Any]) -> int | None:
+    """Control steps from the disturbance's first visible observation to the next sampling (≥ 1)."""
+    chunk = trigger_chunk(row)
+    if chunk is None:
+        return None
+    return int(chunk["step"] + chunk["exec_horizon"] - row["meta"]["disturbance"]["trigger_step"])
 
 
 def newcombe_interval(s1: int, n1: int, s2: int, n2: int) -> tuple[float, float]:
