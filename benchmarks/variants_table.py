@@ -15,6 +15,7 @@ import json
 import sys
 from pathlib import Path
 
+from sahorizon.evaluation.jobs import read_jsonl
 from sahorizon.evaluation.report import differences, markdown_table, summarize_cells
 
 
@@ -31,10 +32,7 @@ def main() -> None:
         path = Path(folder) / "results.jsonl"
         if not path.is_file():
             sys.exit(f"{path} does not exist")
-        for line in path.read_text().splitlines():
-            if not line.endswith("}"):
-                continue  # a line cut off by an interrupt
-            row = json.loads(line)
+        for row in read_jsonl(path):  # a line an interrupt cut off is skipped
             if args.checkpoint not in row["cell"]["checkpoint"]:
                 continue
             if row["cell"]["rule"] != "fixed":
