@@ -31,3 +31,5 @@ def test_benchmark_cli_errors_name_the_file(tmp_path):
     assert r.exit_code == 2 and "nowhere" in r.output
     r = runner.invoke(app, ["benchmark", "--config", str(tmp_path / "missing.yaml")])
     assert r.exit_code == 2 and "missing.yaml" in r.output
+    r = runner.invoke(app, ["benchmark", "--config", str(bad), "--checkpoint", "elsewhere"])
+    assert r.exit_code == 2 and "bad.yaml" in r.output and "['elsewhere'] are not in the config" in r.output

@@ -70,6 +70,20 @@ def test_config_errors_name_the_problem(tiny_sa_run, tmp_path):
         BenchmarkConfig.from_dict({"out": "x", "rules": ["fixed"], "tasks": {"lfit": {"checkpoints": ["c"]}}})
 
 
+def test_only_restricts_tasks_and_checkpoints():
+    cfg = BenchmarkConfig.from_dict({"out": "x", "rules": ["fixed"], "tasks": {
+        "lift": {"checkpoints": ["l0", "l1"]}, "can": {"checkpoints": ["c0", "c1"]}}})
+    assert {t: e.checkpoints for t, e in cfg.only(checkpoints=["c1"]).tasks.items()} == {"can": ("c1",)}
+    assert {t: e.checkpoints for t, e in cfg.only(tasks=["lift"]).tasks.items()} == {"lift": ("l0", "l1")}
+    assert cfg.only(checkpoints=["l1", "c0"]).tasks.keys() == {"lift", "can"}
+    with pytest.raises(ValueError, match=r"checkpoints \['c2'\] are not in the config"):
+        cfg.only(checkpoints=["c2"])
+    with pytest.raises(ValueError, match=r"tasks \['square'\]"):
+        cfg.only(tasks=["square"])
+    with pytest.raises(ValueError, match="no checkpoint"):
+        cfg.only(tasks=["lift"], checkpoints=["c0"])
+
+
 def test_missing_inputs_are_named_before_any_work(tiny_sa_run, tmp_path):
     checkpoint, _ = tiny_sa_run
     cfg = _config(tmp_path, checkpoint, tmp_path / "no_forecaster")

@@ -86,6 +86,9 @@ def benchmark(
     workers: Annotated[int | None, typer.Option(help="Override the config's worker processes.")] = None,
     out: Annotated[Path | None, typer.Option(help="Override the config's output folder.")] = None,
     task: Annotated[list[str] | None, typer.Option(help="Run only these of the config's tasks (repeatable).")] = None,
+    checkpoint: Annotated[list[str] | None, typer.Option(
+        help="Run only these of the config's checkpoints, spelled as in the config (repeatable); "
+             "adds a training seed to a sweep without re-running the others.")] = None,
 ) -> None:
     """Calibrate, run {task × disturbance × rule × checkpoint × episode}, write tables and plots (resumable)."""
     from dataclasses import replace
@@ -96,11 +99,11 @@ def benchmark(
         cfg = BenchmarkConfig.from_yaml(config)
         overrides = {k: v for k, v in (("episodes", episodes), ("workers", workers),
                                        ("out", str(out) if out else None)) if v is not None}
-        if task:
-            missing = [t for t in task if t not in cfg.tasks]
-            if missing:
-                raise ValueError(f"{config}: tasks {missing} are not in the config ({', '.join(cfg.tasks)})")
-            overrides["tasks"] = {t: cfg.tasks[t] for t in task}
+        if task or checkpoint:
+            try:
+                overrides["tasks"] = cfg.only(task, checkpoint).tasks
+            except ValueError as err:
+                raise ValueError(f"{config}: {err}") from None
         cfg = replace(cfg, **overrides)
     except (FileNotFoundError, KeyError, ValueError) as err:
         typer.echo(f"error: {err}", err=True)

@@ -143,6 +143,29 @@ class BenchmarkConfig:
         except (TypeError, ValueError, KeyError) as err:
             raise ValueError(f"{path}: {err}") from None
 
+    def only(self, tasks: list[str] | None = None, checkpoints: list[str] | None = None) -> BenchmarkConfig:
+        """The same sweep restricted to some of its tasks and/or checkpoints (e.g. to add a training seed
+        without touching the others); every name must be in the config."""
+        from dataclasses import replace
+
+        missing = [t for t in tasks or () if t not in self.tasks]
+        if missing:
+            raise ValueError(f"tasks {missing} are not in the config ({', '.join(self.tasks)})")
+        known = {c for entry in self.tasks.values() for c in entry.checkpoints}
+        missing = [c for c in checkpoints or () if c not in known]
+        if missing:
+            raise ValueError(f"checkpoints {missing} are not in the config ({', '.join(sorted(known))})")
+        kept = {}
+        for task, entry in self.tasks.items():
+            if tasks and task not in tasks:
+                continue
+            ckpts = tuple(c for c in entry.checkpoints if not checkpoints or c in checkpoints)
+            if ckpts:
+                kept[task] = replace(entry, checkpoints=ckpts)
+        if not kept:
+            raise ValueError(f"no checkpoint of tasks {list(tasks or self.tasks)} is among {list(checkpoints or ())}")
+        return replace(self, tasks=kept)
+
 
 @dataclass(frozen=True)
 class Cell:

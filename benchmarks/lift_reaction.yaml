@@ -1,0 +1,20 @@
+# Does reacting sooner help this policy? Fixed T_a 16 and 32 under the jumping and the moving object, Lift,
+# the shipped policy (no training needed to rerun), 100 test episodes per cell; the reaction delay
+# (steps executed blind after the disturbance first shows) falls where the episode's course puts it.
+#   .venv/bin/sahorizon benchmark --config benchmarks/lift_reaction.yaml
+#   .venv/bin/python benchmarks/reaction_delay.py runs/bench/lift_reaction --rule fixed --horizon 32 --bins 1,9,17,25,33
+name: lift_reaction
+out: runs/bench/lift_reaction
+target_avg_horizon: 16
+episodes: 100
+seed_start: 100000
+rules: [fixed]
+pareto: {exec_horizons: [32]}
+workers: 1
+threads: 1
+disturbances:
+  moving: {kind: moving, trigger_distance: 0.06, speed: 0.05}
+  jumping: {kind: jumping, trigger_distance: 0.06, magnitude: 0.06}
+tasks:
+  lift:
+    checkpoints: [artifacts/lift_policy]
