@@ -43,6 +43,7 @@ def test_benchmark_runs_resumes_and_reports(tiny_sa_run, tmp_path):
     assert all(len(c["info"]["forecast"]) == 8 for r in sa for c in r["chunks"])
     table = (out / "table.md").read_text()
     assert "| lift | jumping | sa | 4 |" in table and "rule − fixed" in table
+    assert "calibration seeds 300000–300000 (global protocol)" in table
     assert (out / "table.csv").read_text().count("\n") == 1 + 8
     for name in ("sa_episode_lift_jumping.png", "horizons_lift_none.png", "pareto_lift.png"):
         assert (out / "plots" / name).read_bytes()[:4] == b"\x89PNG"
@@ -56,6 +57,19 @@ def test_benchmark_runs_resumes_and_reports(tiny_sa_run, tmp_path):
     run_benchmark(cfg)
     rows = [json.loads(line) for line in results.read_text().splitlines() if line.endswith("}")]
     assert len({(json.dumps(r["cell"], sort_keys=True), r["seed"]) for r in rows}) == len(rows) == 16
+
+
+def test_fixed_only_sweep_needs_no_forecaster_and_calibrates_nothing(tiny_sa_run, tmp_path):
+    checkpoint, _ = tiny_sa_run
+    cfg = BenchmarkConfig.from_dict({"out": str(tmp_path / "bench"), "target_avg_horizon": 8, "episodes": 1,
+                                     "max_steps": 16, "rules": ["fixed"],
+                                     "tasks": {"lift": {"checkpoints": [str(checkpoint)]}}})
+    out = run_benchmark(cfg)
+    (row,) = [json.loads(line) for line in (out / "results.jsonl").read_text().splitlines()]
+    assert row["cell"]["horizon"] == 8 and {c["exec_horizon"] for c in row["chunks"]} == {8}
+    assert not (out / "calibration.jsonl").exists() or not (out / "calibration.jsonl").read_text()
+    table = (out / "table.md").read_text()
+    assert "test seeds 100000–100000." in table and "calibration" not in table
 
 
 def test_config_errors_name_the_problem(tiny_sa_run, tmp_path):

@@ -167,9 +167,11 @@ def write_report(cfg: Any, rows: list[dict[str, Any]], calibrations: list[dict[s
     summaries = summarize_cells(rows)
     diffs = differences(summaries)
     md = out / "table.md"
-    header = [f"# Benchmark {out.name}", "", f"{len(rows)} episodes; test seeds {cfg.seed_start}–"
-              f"{cfg.seed_start + cfg.episodes - 1}; calibration seeds {cfg.calibration.seed_start}–"
-              f"{cfg.calibration.seed_start + cfg.calibration.episodes - 1} ({cfg.protocol} protocol).", ""]
+    seeds = f"{len(rows)} episodes; test seeds {cfg.seed_start}–{cfg.seed_start + cfg.episodes - 1}"
+    if calibrations:  # a sweep of fixed horizons calibrates nothing
+        seeds += (f"; calibration seeds {cfg.calibration.seed_start}–"
+                  f"{cfg.calibration.seed_start + cfg.calibration.episodes - 1} ({cfg.protocol} protocol)")
+    header = [f"# Benchmark {out.name}", "", seeds + ".", ""]
     for c in calibrations:
         k, cal = c["key"], c["calibration"]
         header.append(f"- C_att {k['task']}/{k['disturbance']}/T_avg {k['target_avg_horizon']} "
