@@ -40,6 +40,7 @@ from sahorizon.policies._config import check_fields
 from sahorizon.training.schedule import warmup_cosine
 from sahorizon.training.state import STATE_JSON, load_train_state, save_train_state
 
+
 @dataclass(frozen=True)
 class EstimatorConfig:
     """Training and read-out settings of the score model.

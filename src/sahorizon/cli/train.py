@@ -57,7 +57,7 @@ def policy(
         result = train_policy(cfg, resume=resume, progress=progress)
     except KeyboardInterrupt:
         bar.close()
-        typer.echo(f"\ninterrupted; state saved. Continue with the same command plus --resume", err=True)
+        typer.echo("\ninterrupted; state saved. Continue with the same command plus --resume", err=True)
         raise typer.Exit(130) from None
     except (FileExistsError, FileNotFoundError, ValueError) as err:
         bar.close()
