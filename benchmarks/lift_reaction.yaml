@@ -4,7 +4,7 @@
 # (steps executed blind after the disturbance first shows) falls where the episode's course puts it,
 # not where a rule chooses.
 #   .venv/bin/sahorizon benchmark --config benchmarks/lift_reaction.yaml
-#   .venv/bin/python benchmarks/reaction_delay.py runs/bench/lift_reaction --rule fixed --horizon 32 --bins 1,9,17,25,33
+#   .venv/bin/python benchmarks/reaction_delay.py runs/bench/lift_reaction --rule fixed --horizon 32 --bins 1,9,17,33
 name: lift_reaction
 out: runs/bench/lift_reaction
 target_avg_horizon: 32      # with rules [fixed]: T_a 32

@@ -146,8 +146,6 @@ class BenchmarkConfig:
     def only(self, tasks: list[str] | None = None, checkpoints: list[str] | None = None) -> BenchmarkConfig:
         """The same sweep restricted to some of its tasks and/or checkpoints (e.g. to add a training seed
         without touching the others); every name must be in the config."""
-        from dataclasses import replace
-
         missing = [t for t in tasks or () if t not in self.tasks]
         if missing:
             raise ValueError(f"tasks {missing} are not in the config ({', '.join(self.tasks)})")
