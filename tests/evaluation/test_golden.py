@@ -1,0 +1,52 @@
+"""Episode outcomes that refactors must not change.
+
+``tests/fixtures/golden_benchmark.json`` was written before issue E's reshaping, by running the
+config below on the shipped Lift policy (``artifacts/lift_policy``) and a fixed, untrained
+forecaster (``tests/fixtures/golden_forecaster``, T_H 32, d_model 16, made with
+``torch.manual_seed(0)``): fixed, SA (calibrated) and random rules, undisturbed and with the
+jumping cube, two test seeds of 60 steps. Success, length, every chunk's start step and T_a, and
+each calibration's tries must come out exactly the same.
+"""
+
+import json
+from pathlib import Path
+
+import pytest
+
+from sahorizon.evaluation.benchmark import BenchmarkConfig, run_benchmark
+
+ROOT = Path(__file__).resolve().parents[2]
+FIXTURES = ROOT / "tests" / "fixtures"
+
+
+def golden_config(out: Path) -> BenchmarkConfig:
+    return BenchmarkConfig.from_dict({
+        "out": str(out), "target_avg_horizon": 16, "episodes": 2, "max_steps": 60, "seed_start": 100000,
+        "rules": ["fixed", "sa", "random"], "workers": 1, "threads": 1,
+        "calibration": {"episodes": 2, "max_iterations": 3, "tolerance": 0.5},
+        "disturbances": {"none": {"kind": "none"},
+                         "jumping": {"kind": "jumping", "trigger_distance": 0.3, "magnitude": 0.06}},
+        "tasks": {"lift": {"checkpoints": [str(ROOT / "artifacts" / "lift_policy")],
+                           "forecaster": str(FIXTURES / "golden_forecaster")}}})
+
+
+def outcomes(out: Path) -> dict:
+    rows = [json.loads(line) for line in (out / "results.jsonl").read_text().splitlines()]
+    cal = [json.loads(line) for line in (out / "calibration.jsonl").read_text().splitlines()]
+    episodes = [{"disturbance": r["cell"]["disturbance"], "rule": r["cell"]["rule"], "horizon": r["cell"]["horizon"],
+                 "seed": r["seed"], "success": r["success"], "length": r["length"],
+                 "chunks": [[c["step"], c["exec_horizon"]] for c in r["chunks"]]} for r in rows]
+    calibrations = [{"disturbance": c["key"]["disturbance"], "c_att": c["calibration"]["c_att"],
+                     "history": [list(h) for h in c["calibration"]["history"]]} for c in cal]
+    return {"episodes": sorted(episodes, key=lambda e: (e["disturbance"], e["rule"], e["seed"])),
+            "calibrations": sorted(calibrations, key=lambda c: c["disturbance"])}
+
+
+@pytest.mark.slow
+def test_benchmark_outcomes_match_the_golden_run(tmp_path):
+    out = run_benchmark(golden_config(tmp_path / "bench"))
+    expected = json.loads((FIXTURES / "golden_benchmark.json").read_text())
+    got = outcomes(out)
+    assert got["calibrations"] == expected["calibrations"]
+    for e, g in zip(expected["episodes"], got["episodes"], strict=True):
+        assert g == e, f"{e['disturbance']}/{e['rule']}/seed {e['seed']}"
