@@ -1,4 +1,4 @@
-"""Executor semantics and the horizon-rule conformance suite (every rule must pass it)."""
+"""Executor semantics: resampling every T_a steps, chunk order, history, the sampling trace."""
 
 from __future__ import annotations
 
@@ -7,9 +7,10 @@ import pytest
 import torch
 
 from sahorizon.data.normalizer import MinMaxNormalizer
-from sahorizon.execution import ChunkExecutor, FixedHorizon, HorizonDecision, RandomHorizon
-from sahorizon.horizon import SAHorizon, sa_horizon
+from sahorizon.execution import ChunkExecutor
 from sahorizon.policies import DiffusionPolicy
+from sahorizon.policies.base import SamplingTrace
+from sahorizon.rules import FixedHorizon, HorizonDecision
 from sahorizon.policies.diffusion import DiffusionPolicyConfig
 from sahorizon.policies.unet import UNetConfig
 
@@ -29,66 +30,6 @@ def policy():
 
 def _obs(t: int) -> dict[str, np.ndarray]:
     return {k: np.full(d, float(t)) for k, d in DIMS.items()}
-
-
-def _forecaster():
-    """A real (untrained) SA forecaster over the same observation keys, T_H = 8."""
-    from sahorizon.attention.features import FeatureMap
-    from sahorizon.attention.forecaster import Forecaster, ForecasterConfig
-
-    rng = np.random.default_rng(1)
-    frames = {k: rng.normal(size=(40, d)) for k, d in DIMS.items()}
-    features = FeatureMap.fit(frames, task="lift")
-    norm = MinMaxNormalizer.fit({"obs": rng.normal(size=(40, features.dim)), "action": rng.normal(size=(40, 10))})
-    torch.manual_seed(0)
-    cfg = ForecasterConfig(obs_dim=features.dim, pred_horizon=T_H, d_model=16, n_layers=1, n_heads=2)
-    return Forecaster(cfg, features, norm, torch.tensor([0.0, 1.0, 1e-3])).eval()
-
-
-FORECASTER = _forecaster()
-RULES = [FixedHorizon(1), FixedHorizon(3), FixedHorizon(T_H),
-         SAHorizon(FORECASTER, c_att=0.0), SAHorizon(FORECASTER, c_att=3.0), SAHorizon(FORECASTER, c_att=1e9),
-         RandomHorizon((1, 2, 8)), RandomHorizon((T_H,), seed=4)]
-
-
-@pytest.mark.parametrize("rule", RULES, ids=repr)
-def test_rule_conformance(rule):
-    """Every horizon rule: T_a in [1, T_H], pure (same input, same answer), logs are a mapping."""
-    chunk = np.random.default_rng(0).normal(size=(T_H, 7))
-    history = {k: np.zeros((2, d)) for k, d in DIMS.items()}
-    first, second = rule.decide(chunk, history), rule.decide(chunk, history)
-    assert isinstance(first, HorizonDecision)
-    assert 1 <= first.exec_horizon <= T_H
-    assert first.exec_horizon == second.exec_horizon
-    assert isinstance(dict(first.info), dict)
-
-
-def test_sa_rule_applies_eq21_to_its_forecast():
-    chunk = np.random.default_rng(2).normal(size=(T_H, 7))
-    history = {k: np.ones((2, d)) for k, d in DIMS.items()}
-    for c_att in (0.0, 1.0, 3.0, 1e9):
-        rule = SAHorizon(FORECASTER, c_att=c_att)
-        decision = rule.decide(chunk, history)
-        forecast = np.asarray(decision.info["forecast"])
-        assert forecast.shape == (T_H,) and np.all(forecast >= 0)
-        assert decision.exec_horizon == sa_horizon(rule.forecast(chunk, history), c_att)
-    assert SAHorizon(FORECASTER, c_att=0.0).decide(chunk, history).exec_horizon == 1
-    assert SAHorizon(FORECASTER, c_att=1e9).decide(chunk, history).exec_horizon == T_H
-
-
-def test_random_rule_draws_its_values_evenly_and_reproducibly():
-    rng = np.random.default_rng(5)
-    rule = RandomHorizon((2, 4, 7))
-    chunks = [rng.normal(size=(T_H, 7)) for _ in range(600)]
-    draws = [rule.decide(c, {}).exec_horizon for c in chunks]
-    assert set(draws) == {2, 4, 7}
-    assert abs(np.mean(draws) - rule.mean) < 0.6  # sd 2 / sqrt(600) = 0.08
-    assert draws == [rule.decide(c, {}).exec_horizon for c in chunks]
-    assert draws != [RandomHorizon((2, 4, 7), seed=1).decide(c, {}).exec_horizon for c in chunks]
-    with pytest.raises(ValueError, match="exceeds"):
-        RandomHorizon((T_H + 1,)).decide(chunks[0], {})
-    with pytest.raises(ValueError, match="non-empty"):
-        RandomHorizon(())
 
 
 @pytest.mark.parametrize("t_a", [1, 3, T_H])
@@ -122,7 +63,9 @@ def test_history_pads_with_first_frame_then_slides(policy):
 
 def test_bad_rule_output_and_missing_keys_are_refused(policy):
     class TooLong:
-        def decide(self, chunk, history):
+        needs_trace = False
+
+        def decide(self, chunk, history, trace=None):
             return HorizonDecision(len(chunk) + 1)
 
     with pytest.raises(ValueError, match="outside"):
@@ -133,3 +76,26 @@ def test_bad_rule_output_and_missing_keys_are_refused(policy):
         FixedHorizon(0)
     with pytest.raises(ValueError, match="exceeds"):
         FixedHorizon(T_H + 1).decide(np.zeros((T_H, 7)), {})
+
+
+def test_a_rule_that_needs_the_trace_gets_it_and_the_chunk_is_unchanged(policy):
+    """The executor asks for the trace only when the rule says so; the chunk is the same either way."""
+    seen = []
+
+    class ReadsTrace:
+        needs_trace = True
+
+        def decide(self, chunk, history, trace=None):
+            seen.append(trace)
+            return HorizonDecision(4)
+
+    traced = ChunkExecutor(policy, ReadsTrace(), torch.Generator().manual_seed(3))
+    plain = ChunkExecutor(policy, FixedHorizon(4), torch.Generator().manual_seed(3))
+    for t in range(8):
+        np.testing.assert_array_equal(traced.act(_obs(t)), plain.act(_obs(t)))
+    assert len(seen) == 2 and all(isinstance(tr, SamplingTrace) for tr in seen)
+    k = policy.config.resolve_sampler(None, None)[1]
+    assert seen[0].denoised.shape == (k, 1, T_H, 7)
+    # the last clean-action estimate of DDIM (ᾱ = 1 at the end) is the chunk itself
+    history = {key: v[None] for key, v in traced.obs_history().items()}
+    assert np.all(np.isfinite(seen[1].denoised)) and history

@@ -1,4 +1,5 @@
-"""The Spatial Attention horizon rule (paper eq. 21, ``eq:cumulative``) as a pure function.
+"""The Spatial Attention horizon function (paper eq. 21, ``eq:cumulative``), pure; the executor's
+rule built on it is :mod:`sahorizon.rules.sa`.
 
 With the forecast ``att = [Att_t, ..., Att_{t+T_H-1}]`` aligned with the chunk ``A_t``
 (:mod:`sahorizon.timeline`) and ``s_i = Att_{t+i}^{1/(2γ+1)}`` (the optimal resampling rate of
@@ -18,13 +19,7 @@ Note: the plain norm with exponent 1 equals the squared norm with γ = 0.5 (DESI
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from dataclasses import dataclass, field
-
 import numpy as np
-
-from sahorizon.attention.forecaster import Forecaster
-from sahorizon.execution import HorizonDecision
 
 
 def sa_rate(att: np.ndarray, gamma: float = 0.5) -> np.ndarray:
@@ -50,35 +45,3 @@ def sa_horizon(att: np.ndarray, c_att: float, gamma: float = 0.5, t_min: int = 1
     crossed = np.flatnonzero(np.cumsum(sa_rate(att, gamma)) > c_att)
     t_a = horizon if crossed.size == 0 else int(crossed[0]) + 1
     return max(t_min, t_a)
-
-
-@dataclass(frozen=True)
-class SAHorizon:
-    """The executor's SA rule: forecast SA along the sampled chunk, then ``sa_horizon``.
-
-    Stateless (the forecaster is only read), so one rule serves many episodes and threads.
-    ``decide`` returns the forecast in ``info["forecast"]`` for the per-chunk records.
-    """
-
-    forecaster: Forecaster = field(repr=False)
-    c_att: float = 0.0
-    gamma: float = 0.5
-    t_min: int = 1
-
-    def __post_init__(self) -> None:
-        if not np.isfinite(self.c_att) or self.c_att < 0:
-            raise ValueError(f"c_att must be finite and non-negative, got {self.c_att}")
-        if self.gamma <= 0:
-            raise ValueError(f"gamma must be positive, got {self.gamma}")
-        if not 1 <= self.t_min <= self.forecaster.config.pred_horizon:
-            raise ValueError(f"t_min must lie in [1, {self.forecaster.config.pred_horizon}], got {self.t_min}")
-
-    def forecast(self, chunk: np.ndarray, obs_history: Mapping[str, np.ndarray]) -> np.ndarray:
-        """``(T_H,)`` SA forecast for ``chunk`` ``(T_H, 7)`` from ``obs_history`` ``{key: (To, D)}``."""
-        x = self.forecaster.features.history(obs_history)  # (D_x,)
-        return self.forecaster.predict(x[None], np.asarray(chunk)[None])[0]
-
-    def decide(self, chunk: np.ndarray, obs_history: Mapping[str, np.ndarray]) -> HorizonDecision:
-        att = self.forecast(chunk, obs_history)
-        t_a = sa_horizon(att, self.c_att, self.gamma, self.t_min)
-        return HorizonDecision(t_a, {"forecast": att.round(6).tolist()})

@@ -11,7 +11,7 @@ from sahorizon.attention.forecaster import Forecaster
 from sahorizon.attention.labels import read_labels
 from sahorizon.cli.main import app
 from sahorizon.data.hdf5 import DemoFile
-from sahorizon.horizon import SAHorizon
+from sahorizon.rules import SAHorizon
 
 runner = CliRunner()
 

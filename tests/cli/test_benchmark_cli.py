@@ -18,7 +18,9 @@ def test_calibrate_writes_the_threshold_with_the_run(tiny_sa_run, tmp_path):
     assert r.exit_code == 0, r.output
     record = json.loads(out.read_text())
     cal = record["calibration"]
-    assert record["protocol"] == "global" and cal["seeds"] == [300000]
+    assert record["key"] == {"task": "lift", "disturbance": "jumping", "checkpoint": record["spec"]["checkpoint"],
+                             "target_avg_horizon": 4, "rule": "sa"}
+    assert record["schema"] == 1 and cal["seeds"] == [300000]
     assert cal["history"][0][0] == 1e12 and cal["c_att"] > 0
     assert record["spec"]["disturbance"]["kind"] == "jumping"
     assert f"C_att {cal['c_att']:.6g}" in r.output

@@ -2,10 +2,13 @@
 calibrate, run every cell, resume without duplicating episodes, write tables and plots."""
 
 import json
+from dataclasses import dataclass
 
+import numpy as np
 import pytest
 
 from sahorizon.evaluation.benchmark import BenchmarkConfig, cells, run_benchmark
+from sahorizon.rules import HorizonDecision, RuleSpec
 
 
 def _config(tmp_path, checkpoint, forecaster, **extra):
@@ -78,10 +81,14 @@ def test_config_errors_name_the_problem(tiny_sa_run, tmp_path):
         _config(tmp_path, checkpoint, forecaster, episods=3)
     with pytest.raises(ValueError, match="overlap"):
         _config(tmp_path, checkpoint, forecaster, seed_start=300000)
-    with pytest.raises(ValueError, match="need a forecaster"):
+    with pytest.raises(ValueError, match="sa rule needs a forecaster"):
         BenchmarkConfig.from_dict({"out": "x", "tasks": {"lift": {"checkpoints": ["c"]}}})
-    with pytest.raises(KeyError, match="Did you mean"):
+    with pytest.raises(KeyError, match="did you mean"):
         BenchmarkConfig.from_dict({"out": "x", "rules": ["fixed"], "tasks": {"lfit": {"checkpoints": ["c"]}}})
+    with pytest.raises(ValueError, match="did you mean 'random'"):
+        BenchmarkConfig.from_dict({"out": "x", "rules": ["fixed", "randon"], "tasks": {"lift": {"checkpoints": ["c"]}}})
+    with pytest.raises(ValueError, match="list of rule names"):
+        BenchmarkConfig.from_dict({"out": "x", "rules": "fixed", "tasks": {"lift": {"checkpoints": ["c"]}}})
 
 
 def test_only_restricts_tasks_and_checkpoints():
@@ -115,3 +122,58 @@ def test_per_episode_protocol_labels_its_rows(tiny_sa_run, tmp_path):
     assert row["protocol"] == "per-episode" and row["cell"]["protocol"] == "per-episode"
     assert row["calibration"]["history"][0][0] == 1e12  # the T_a = T_H probe came first
     assert "sa (per-episode)" in (out / "table.md").read_text()
+
+
+@dataclass(frozen=True)
+class NearHorizon:
+    """A new rule for the test: execute while the chunk's position stays within ``radius`` of a_t."""
+
+    radius: float
+    needs_trace = False
+
+    def decide(self, chunk, obs_history, trace=None):
+        far = np.flatnonzero(np.linalg.norm(chunk[:, :3] - chunk[0, :3], axis=1) > self.radius)
+        return HorizonDecision(int(far[0]) if far.size else len(chunk), {"radius": self.radius})
+
+
+@dataclass(frozen=True)
+class NearSpec(RuleSpec):
+    name = "near"
+    calibration = "threshold"
+    radius: float = 0.01
+
+    def build(self, seed=0):
+        return NearHorizon(self.radius)
+
+    @classmethod
+    def for_cell(cls, horizon, options):
+        return cls(float(options.get("radius", 0.01)))
+
+    @property
+    def threshold(self):
+        return self.radius
+
+    def with_threshold(self, value):
+        return NearSpec(float(value))
+
+
+def test_a_new_rule_is_one_class_and_one_mapping_entry(tiny_sa_run, tmp_path, monkeypatch):
+    """The benchmark calibrates and runs a rule it has never heard of, from the mapping alone."""
+    from sahorizon import rules
+
+    checkpoint, _ = tiny_sa_run
+    monkeypatch.setitem(rules.RULES, "near", NearSpec)
+    cfg = BenchmarkConfig.from_dict({
+        "out": str(tmp_path / "bench"), "target_avg_horizon": 4, "episodes": 2, "max_steps": 24,
+        "rules": ["fixed", "near"], "rule_options": {"near": {"radius": 0.02}},
+        "calibration": {"episodes": 1, "max_iterations": 6, "tolerance": 1.5},
+        "tasks": {"lift": {"checkpoints": [str(checkpoint)]}}})
+    out = run_benchmark(cfg)
+    rows = [json.loads(line) for line in (out / "results.jsonl").read_text().splitlines()]
+    assert sorted(r["cell"]["rule"] for r in rows) == ["fixed", "fixed", "near", "near"]
+    (cal,) = [json.loads(line) for line in (out / "calibration.jsonl").read_text().splitlines()]
+    assert cal["key"]["rule"] == "near" and cal["calibration"]["history"][0][0] == 1e12
+    near = [r for r in rows if r["cell"]["rule"] == "near"]
+    assert all(r["spec"]["rule"] == {"name": "near", "radius": cal["calibration"]["c_att"]} for r in near)
+    assert all(c["info"] == {"radius": cal["calibration"]["c_att"]} for r in near for c in r["chunks"])
+    assert "| lift | none | near | 4 |" in (out / "table.md").read_text()

@@ -1,9 +1,10 @@
-"""C_att bisection on synthetic forecasts with a known answer."""
+"""Threshold bisection on synthetic forecasts with a known answer (rules/threshold.py, used by calibration)."""
 
 import numpy as np
 import pytest
 
-from sahorizon.evaluation.calibrate import CalibrationConfig, bisect_c_att
+from sahorizon.evaluation.calibrate import CalibrationConfig
+from sahorizon.rules.threshold import bisect_threshold
 from sahorizon.horizon import sa_horizon
 
 
@@ -17,8 +18,8 @@ def _measure(profiles):
 
 def test_constant_forecast_has_a_known_threshold():
     # Att = 4 everywhere, γ = 0.5: rate 2 per step, T_a = floor(C / 2) + 1, so T_a = 16 iff C in [30, 32)
-    cal, _ = bisect_c_att(_measure([np.full(32, 4.0)]), CalibrationConfig(16, tolerance=0.5))
-    assert cal.converged and 30 <= cal.c_att < 32 and cal.mean_exec_horizon == 16
+    cal, _ = bisect_threshold(_measure([np.full(32, 4.0)]), 16, tolerance=0.5, max_iterations=16)
+    assert cal.converged and 30 <= cal.threshold < 32 and cal.mean_exec_horizon == 16
     assert cal.horizons == [16]
 
 
@@ -26,7 +27,7 @@ def test_constant_forecast_has_a_known_threshold():
 def test_mixed_forecasts_reach_any_target(target):
     rng = np.random.default_rng(0)
     profiles = [np.exp(rng.normal(0, 2, size=32)) for _ in range(50)]
-    cal, _ = bisect_c_att(_measure(profiles), CalibrationConfig(target, tolerance=0.5, initial_c_att=1e-3))
+    cal, _ = bisect_threshold(_measure(profiles), target, tolerance=0.5, max_iterations=16, initial=1e-3)
     assert cal.converged and abs(cal.mean_exec_horizon - target) <= 0.5
     assert len(cal.history) <= 16
     # the history brackets the answer: tries below and above the target were made (or hit at once)
@@ -36,7 +37,7 @@ def test_mixed_forecasts_reach_any_target(target):
 
 def test_unreachable_target_keeps_the_closest_try():
     # T_H = 8 cannot average 16: the result says so instead of pretending
-    cal, _ = bisect_c_att(_measure([np.ones(8)]), CalibrationConfig(16, tolerance=0.5, max_iterations=6))
+    cal, _ = bisect_threshold(_measure([np.ones(8)]), 16, tolerance=0.5, max_iterations=6)
     assert not cal.converged and cal.mean_exec_horizon == 8
 
 
@@ -53,18 +54,17 @@ def test_a_good_proposal_is_used_and_a_bad_one_ignored():
         seen.append(c)
         return _measure(profiles)(c)
 
-    cal, _ = bisect_c_att(measure, CalibrationConfig(16), propose=lambda _: 31.0)
+    cal, _ = bisect_threshold(measure, 16, 0.5, 16, propose=lambda _: 31.0)
     assert cal.converged and seen == [1.0, 31.0]
     seen.clear()
-    cal, _ = bisect_c_att(measure, CalibrationConfig(16), propose=lambda _: -5.0)  # outside the bracket
+    cal, _ = bisect_threshold(measure, 16, 0.5, 16, propose=lambda _: -5.0)  # outside the bracket
     assert cal.converged and seen[:3] == [1.0, 4.0, 16.0]
 
 
-def test_offline_proposal_from_logged_forecasts():
-    from sahorizon.evaluation.calibrate import offline_c_att
+def test_only_rules_with_a_threshold_are_calibrated():
+    from sahorizon.evaluation.calibrate import calibrate
     from sahorizon.evaluation.jobs import EpisodeSpec
+    from sahorizon.rules import FixedSpec
 
-    spec = EpisodeSpec("lift", "ckpt", "sa", forecaster="f", c_att=1.0)
-    rows = [{"chunks": [{"info": {"forecast": [4.0] * 32}, "exec_horizon": 1}]}]
-    assert 30 <= offline_c_att(rows, spec, 16) < 32
-    assert offline_c_att([{"chunks": []}], spec, 16) is None
+    with pytest.raises(ValueError, match="no threshold"):
+        calibrate(EpisodeSpec("lift", "ckpt", FixedSpec(4)), CalibrationConfig(4))

@@ -3,6 +3,8 @@ import json
 import pytest
 
 from sahorizon.evaluation.evaluate import EvalConfig, read_results, summarize, wilson_interval
+from sahorizon.evaluation.results import EpisodeRow
+from sahorizon.execution import ChunkRecord
 
 
 def test_wilson_interval_is_sane_at_the_edges():
@@ -16,10 +18,8 @@ def test_wilson_interval_is_sane_at_the_edges():
 
 def test_summary_of_rows():
     rows = [
-        {"seed": 1, "success": True, "length": 40, "num_samplings": 3,
-         "chunks": [{"exec_horizon": 16, "sample_seconds": 0.05}] * 3},
-        {"seed": 2, "success": False, "length": 400, "num_samplings": 25,
-         "chunks": [{"exec_horizon": 16, "sample_seconds": 0.07}] * 25},
+        EpisodeRow(1, True, 40, 3, 16.0, 0.05, [ChunkRecord(0, 16, 0.05, 0.0)] * 3),
+        EpisodeRow(2, False, 400, 25, 16.0, 0.07, [ChunkRecord(0, 16, 0.07, 0.0)] * 25),
     ]
     s = summarize(rows)
     assert (s.episodes, s.successes, s.success_rate) == (2, 1, 0.5)
@@ -31,7 +31,8 @@ def test_results_of_another_evaluation_are_refused(tmp_path):
     cfg = EvalConfig(tmp_path / "ckpt", "lift", 16, episodes=2)
     other = EvalConfig(tmp_path / "ckpt", "lift", 8, episodes=2)
     out = tmp_path / "r.jsonl"
-    out.write_text(json.dumps({"seed": 100000, "success": True, "eval": other.identity()}) + "\n" + '{"seed": 1')
+    row = EpisodeRow(100000, True, 40, 3, 16.0, 0.05, eval=other.identity())
+    out.write_text(json.dumps(row.to_dict()) + "\n" + '{"seed": 1')
     with pytest.raises(ValueError, match="another evaluation"):
         read_results(out, cfg.identity())
     assert len(read_results(out, other.identity())) == 1  # the cut-off last line is dropped
@@ -43,3 +44,10 @@ def test_eval_config_validation(tmp_path):
     with pytest.raises(KeyError):
         EvalConfig(tmp_path, "lfit", 8)
     assert list(EvalConfig(tmp_path, "lift", 8, episodes=3).seeds) == [100000, 100001, 100002]
+
+
+def test_rows_record_paths_relative_to_the_project(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "runs" / "p").mkdir(parents=True)
+    assert EvalConfig(tmp_path / "runs" / "p", "lift", 8).identity()["checkpoint"] == "runs/p"
+    assert EvalConfig("runs/p", "lift", 8).identity()["checkpoint"] == "runs/p"

@@ -1,18 +1,17 @@
 """Table aggregation on a hand-made results file."""
 
-import json
-
 import numpy as np
 import pytest
 
 from sahorizon.evaluation.report import differences, markdown_table, newcombe_interval, summarize_cells
+from sahorizon.evaluation.results import CellKey, EpisodeRow, episode_log
+from sahorizon.execution import ChunkRecord
 
 
 def _row(task, dist, rule, ckpt, seed, success, horizons):
-    return {"cell": {"task": task, "disturbance": dist, "rule": rule, "horizon": 16, "checkpoint": ckpt,
-                     "protocol": "global"},
-            "seed": seed, "success": success, "length": 10 * len(horizons), "num_samplings": len(horizons),
-            "chunks": [{"exec_horizon": h, "step": 0, "info": {}} for h in horizons]}
+    chunks = [ChunkRecord(0, h, 0.0, 0.0) for h in horizons]
+    return EpisodeRow(seed, success, 10 * len(horizons), len(horizons), float(np.mean(horizons or [0])), 0.0,
+                      chunks, cell=CellKey(task, dist, rule, 16, ckpt))
 
 
 def test_summary_over_checkpoints_and_pooled(tmp_path):
@@ -22,9 +21,11 @@ def test_summary_over_checkpoints_and_pooled(tmp_path):
         rows += [_row("lift", "moving", "fixed", ckpt, s, bool(w), [16, 16]) for s, w in enumerate(wins)]
     for ckpt, wins in (("a", [1, 1, 1, 1]), ("b", [1, 1, 0, 0])):
         rows += [_row("lift", "moving", "sa", ckpt, s, bool(w), [4, 28, 16]) for s, w in enumerate(wins)]
-    path = tmp_path / "results.jsonl"
-    path.write_text("".join(json.dumps(r) + "\n" for r in rows))
-    rows = [json.loads(line) for line in path.read_text().splitlines()]
+    log = episode_log(tmp_path)
+    for r in rows:
+        log.append(r)
+    assert log.read() == rows  # the rows round-trip through their JSON lines
+    rows = log.read()
     summaries = {s.rule: s for s in summarize_cells(rows)}
     fixed, sa = summaries["fixed"], summaries["sa"]
     assert fixed.episodes == 8 and fixed.successes == 4 and fixed.checkpoints == 2
@@ -48,11 +49,11 @@ def test_horizon_and_delay_of_the_chunk_running_when_the_disturbance_hit():
     from sahorizon.evaluation.report import _trigger_horizon, reaction_delay
 
     row = _row("lift", "jumping", "sa", "a", 0, True, [])
-    row["chunks"] = [{"step": 0, "exec_horizon": 10}, {"step": 10, "exec_horizon": 3}, {"step": 13, "exec_horizon": 20}]
-    row["meta"] = {"disturbance": {"trigger_step": 12}}
+    row.chunks = [ChunkRecord(0, 10, 0.0, 0.0), ChunkRecord(10, 3, 0.0, 0.0), ChunkRecord(13, 20, 0.0, 0.0)]
+    row.meta = {"disturbance": {"trigger_step": 12}}
     assert _trigger_horizon(row) == 3
     assert reaction_delay(row) == 1  # o_12 shows it; the next chunk is sampled from o_13
-    row["meta"]["disturbance"]["trigger_step"] = 13
+    row.meta["disturbance"]["trigger_step"] = 13
     assert _trigger_horizon(row) == 20 and reaction_delay(row) == 20
-    row["meta"]["disturbance"]["trigger_step"] = None
+    row.meta["disturbance"]["trigger_step"] = None
     assert _trigger_horizon(row) is None and reaction_delay(row) is None

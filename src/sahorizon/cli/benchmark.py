@@ -38,14 +38,15 @@ def calibrate(
     from sahorizon.envs.disturbance import DisturbanceConfig
     from sahorizon.evaluation.calibrate import CalibrationConfig, calibrate_per_episode
     from sahorizon.evaluation.calibrate import calibrate as run
-    from sahorizon.evaluation.jobs import EpisodeSpec, append_jsonl, json_default
+    from sahorizon.evaluation.jobs import EpisodeSpec
+    from sahorizon.evaluation.results import CalibrationKey, CalibrationRow, episode_log, json_default
+    from sahorizon.rules import SASpec
 
     try:
         dist = DisturbanceConfig(disturbance, trigger_distance, speed, magnitude, disturbance_seed)
         cfg = CalibrationConfig(target_avg_horizon, tolerance, initial_c_att=initial_c_att, episodes=episodes,
                                 seed_start=seed_start)
-        spec = EpisodeSpec(task, str(checkpoint), "sa", forecaster=str(forecaster), c_att=1.0, gamma=gamma,
-                           t_min=t_min, disturbance=dist)
+        spec = EpisodeSpec(task, str(checkpoint), SASpec(str(forecaster), 1.0, gamma, t_min), disturbance=dist)
         if protocol not in ("global", "per-episode"):
             raise ValueError(f"--protocol must be 'global' or 'per-episode', got {protocol!r}")
     except (KeyError, ValueError) as err:
@@ -53,9 +54,9 @@ def calibrate(
     stem = f"{task}_{disturbance}_tavg{target_avg_horizon:g}"
     if protocol == "per-episode":
         path = out or checkpoint.resolve().parent / "calibrations" / f"{stem}_per-episode.jsonl"
-        path.parent.mkdir(parents=True, exist_ok=True)
+        log = episode_log(path.parent, path.name)
         for seed in tqdm(list(cfg.seeds), desc="per-episode calibration", unit="ep"):
-            append_jsonl(path, calibrate_per_episode(spec.with_seed(seed), [seed], cfg, threads)[0])
+            log.append(calibrate_per_episode(spec.with_seed(seed), [seed], cfg, threads)[0])
         typer.echo(f"wrote {path} (results labelled protocol: per-episode)")
         return
     bar = tqdm(desc="bisect C_att", unit="try")
@@ -73,8 +74,9 @@ def calibrate(
         bar.close()
     path = out or checkpoint.resolve().parent / "calibrations" / f"{stem}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
-    record = {"spec": spec.identity(), "protocol": "global", "calibration": result.to_dict()}
-    path.write_text(json.dumps(record, indent=1, default=json_default) + "\n")
+    key = CalibrationKey(task, disturbance, str(checkpoint), target_avg_horizon)
+    record = CalibrationRow(key, result, spec.identity())
+    path.write_text(json.dumps(record.to_dict(), indent=1, default=json_default) + "\n")
     state = "converged" if result.converged else "NOT converged (closest kept)"
     typer.echo(f"C_att {result.c_att:.6g}: mean T_a {result.mean_exec_horizon:.2f} on {episodes} calibration "
                f"episodes, {state}, {len(result.history)} tries -> {path}")

@@ -1,20 +1,27 @@
 """The closed-loop comparison of horizon rules (paper §V, Tables I–II), from one YAML config.
 
 Sweep: {task} × {disturbance} × {rule} × {checkpoint} × {episodes}, where ``checkpoints`` of a
-task are the best checkpoints of its training seeds. Rules, all through the chunk executor:
+task are the best checkpoints of its training seeds. ``rules`` are names in
+:data:`sahorizon.rules.RULES`, all through the chunk executor, for example:
 
 - ``fixed``: T_a = ``target_avg_horizon``;
 - ``sa``: the paper's rule with a C_att calibrated per (task, disturbance, checkpoint, T_avg) on
-  calibration seeds (:mod:`sahorizon.evaluation.calibrate`);
+  calibration seeds (:mod:`sahorizon.evaluation.calibrate`); every rule with a threshold is
+  calibrated the same way;
 - ``random``: T_a drawn per chunk from the horizons the SA rule chose on the calibration episodes
   (same mean and spread; only *where* the short chunks fall differs).
 
+A rule's spec is made by its ``for_cell`` from the task's ``forecaster``, ``gamma``, ``t_min`` and
+the config's ``rule_options.<rule>``.
+
 ``pareto`` adds fixed cells at other T_a and SA cells at other T_avg (success vs samplings).
 
-Files in ``out``: ``calibration.jsonl`` (one line per calibrated cell), ``results.jsonl`` (one
-line per episode, with its cell and full spec), then ``table.md``, ``table.csv`` and ``plots/``.
-Both JSON-lines files are appended as work finishes, so an interrupted run resumes where it
-stopped and never repeats an episode.
+Files in ``out``: ``calibration.jsonl`` (a :class:`~sahorizon.evaluation.results.CalibrationRow`
+per calibrated cell), ``results.jsonl`` (an :class:`~sahorizon.evaluation.results.EpisodeRow` per
+episode, with its cell and full spec; rolled into ``results.NNNN.jsonl.gz`` when large), then
+``table.md``, ``table.csv`` and ``plots/``. Both row files are appended as work finishes, so an
+interrupted run resumes where it stopped and never repeats an episode; with ``out:
+results/<name>`` the rows can be committed as they come and the run resumes from them.
 
 Example config (``benchmarks/lift_can.yaml`` is the README's)::
 
@@ -37,10 +44,14 @@ from pathlib import Path
 from typing import Any
 
 from sahorizon.envs.disturbance import DisturbanceConfig
-from sahorizon.evaluation.calibrate import (PROTOCOLS, Calibration, CalibrationConfig, calibrate,
-                                            calibrate_per_episode)
+from sahorizon.evaluation.calibrate import PROTOCOLS, CalibrationConfig, calibrate, calibrate_per_episode
 from sahorizon.evaluation.evaluate import TEST_SEED_START
-from sahorizon.evaluation.jobs import RULE_NAMES, EpisodeSpec, append_jsonl, read_jsonl, run_specs
+from sahorizon.evaluation.jobs import EpisodeSpec, run_specs
+from sahorizon.evaluation.results import (Calibration, CalibrationKey, CalibrationRow, CellKey, EpisodeRow,
+                                          calibration_log, episode_log, unique)
+from sahorizon.rules import RULES, RuleSpec, get_rule
+
+DEFAULT_RULES = ("fixed", "sa", "random")
 
 
 @dataclass(frozen=True)
@@ -59,7 +70,8 @@ class BenchmarkConfig:
     out: str
     tasks: dict[str, TaskEntry]
     disturbances: dict[str, DisturbanceConfig] = field(default_factory=lambda: {"none": DisturbanceConfig()})
-    rules: tuple[str, ...] = RULE_NAMES
+    rules: tuple[str, ...] = DEFAULT_RULES  # names in sahorizon.rules.RULES
+    rule_options: dict[str, dict[str, Any]] = field(default_factory=dict)  # per rule, e.g. {sa: {gamma: 0.5}}
     target_avg_horizon: int = 16
     episodes: int = 50
     seed_start: int = TEST_SEED_START
@@ -74,15 +86,20 @@ class BenchmarkConfig:
     max_steps: int | None = None  # None: each task's episode limit (shorter only for smoke runs)
 
     def __post_init__(self) -> None:
-        from sahorizon.envs.tasks import get_task
+        from sahorizon.tasks import get_task
 
-        for task, entry in self.tasks.items():
+        needed = list(self.rules) + [get_rule(r).matched_to for r in self.rules if get_rule(r).matched_to]
+        needed += ["sa"] if self.pareto_target_avg_horizons else []
+        unknown = [r for r in self.rule_options if r not in self.rules]
+        if unknown:
+            raise ValueError(f"rule_options name rules {unknown} that the config does not run ({', '.join(self.rules)})")
+        for task in self.tasks:
             get_task(task)
-            if ("sa" in self.rules or "random" in self.rules or self.pareto_target_avg_horizons) and not entry.forecaster:
-                raise ValueError(f"task {task!r}: the sa and random rules need a forecaster")
-        bad = [r for r in self.rules if r not in RULE_NAMES]
-        if bad:
-            raise ValueError(f"unknown rules {bad}; known: {', '.join(RULE_NAMES)}")
+            for rule in dict.fromkeys(needed):  # each rule's spec can be made here (e.g. sa needs a forecaster)
+                try:
+                    self.cell_rule(task, rule, self.target_avg_horizon)
+                except (TypeError, ValueError) as err:
+                    raise ValueError(f"task {task!r}: {err}") from None
         if self.protocol not in PROTOCOLS:
             raise ValueError(f"protocol must be one of {', '.join(PROTOCOLS)}, got {self.protocol!r}")
         if self.episodes < 1 or self.workers < 1 or self.threads < 1 or self.target_avg_horizon < 1:
@@ -94,6 +111,15 @@ class BenchmarkConfig:
     @property
     def seeds(self) -> range:
         return range(self.seed_start, self.seed_start + self.episodes)
+
+    def rule_settings(self, task: str, rule: str) -> dict[str, Any]:
+        """What a rule's spec is made from: the task's forecaster, γ, T_min, then ``rule_options``."""
+        return {"forecaster": self.tasks[task].forecaster, "gamma": self.gamma, "t_min": self.t_min,
+                **self.rule_options.get(rule, {})}
+
+    def cell_rule(self, task: str, rule: str, horizon: int) -> RuleSpec:
+        """The (uncalibrated) spec of ``rule`` in a cell of ``task`` at ``horizon``."""
+        return get_rule(rule).for_cell(horizon, self.rule_settings(task, rule))
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> BenchmarkConfig:
@@ -122,7 +148,13 @@ class BenchmarkConfig:
         data["pareto_exec_horizons"] = tuple(pareto.get("exec_horizons", ()))
         data["pareto_target_avg_horizons"] = tuple(pareto.get("target_avg_horizons", ()))
         if "rules" in data:
+            if not isinstance(data["rules"], list) or not all(isinstance(r, str) for r in data["rules"]):
+                raise ValueError(f"rules must be a list of rule names ({', '.join(RULES)}), got {data['rules']!r}")
             data["rules"] = tuple(data["rules"])
+        if "rule_options" in data:
+            options = data["rule_options"]
+            if not isinstance(options, dict) or not all(isinstance(v, dict) for v in options.values()):
+                raise ValueError(f"rule_options must map rule names to settings, got {options!r}")
         return cls(**data)
 
     @classmethod
@@ -165,47 +197,35 @@ class BenchmarkConfig:
         return replace(self, tasks=kept)
 
 
-@dataclass(frozen=True)
-class Cell:
-    """One table cell before seeds: ``horizon`` is T_a for fixed, T_avg for sa and random."""
-
-    task: str
-    disturbance: str
-    rule: str
-    horizon: int
-    checkpoint: str
-
-    def key(self) -> dict[str, Any]:
-        return {"task": self.task, "disturbance": self.disturbance, "rule": self.rule,
-                "horizon": self.horizon, "checkpoint": self.checkpoint}
-
-
-def cells(cfg: BenchmarkConfig) -> list[Cell]:
+def cells(cfg: BenchmarkConfig) -> list[CellKey]:
     out = []
     for task, entry in cfg.tasks.items():
-        for dist in cfg.disturbances:
+        for dist, dist_cfg in cfg.disturbances.items():
+            def cell(rule: str, horizon: int) -> CellKey:
+                protocol = cfg.protocol if get_rule(rule).calibration == "threshold" else "global"
+                return CellKey(task, dist, rule, horizon, ckpt, protocol, dist_cfg.to_dict())
+
             for ckpt in entry.checkpoints:
                 for rule in cfg.rules:
-                    out.append(Cell(task, dist, rule, cfg.target_avg_horizon, ckpt))
+                    out.append(cell(rule, cfg.target_avg_horizon))
                 for t_a in cfg.pareto_exec_horizons:
                     if t_a != cfg.target_avg_horizon or "fixed" not in cfg.rules:
-                        out.append(Cell(task, dist, "fixed", t_a, ckpt))
+                        out.append(cell("fixed", t_a))
                 for t_avg in cfg.pareto_target_avg_horizons:
                     if t_avg != cfg.target_avg_horizon or "sa" not in cfg.rules:
-                        out.append(Cell(task, dist, "sa", t_avg, ckpt))
+                        out.append(cell("sa", t_avg))
     return out
 
 
-def _calibration_key(cell: Cell) -> dict[str, Any]:
-    return {"task": cell.task, "disturbance": cell.disturbance, "checkpoint": cell.checkpoint,
-            "target_avg_horizon": cell.horizon}
+def calibration_key(cell: CellKey) -> CalibrationKey | None:
+    """The calibration a cell's rule uses: its own (threshold rules), the one it copies (matched), or none."""
+    spec = get_rule(cell.rule)
+    rule = {"threshold": cell.rule, "matched": spec.matched_to}.get(spec.calibration)
+    return None if rule is None else CalibrationKey(cell.task, cell.disturbance, cell.checkpoint, cell.horizon, rule)
 
 
-def _base_spec(cfg: BenchmarkConfig, cell: Cell) -> EpisodeSpec:
-    return EpisodeSpec(cell.task, cell.checkpoint, "sa" if cell.rule != "fixed" else "fixed",
-                       exec_horizon=cell.horizon if cell.rule == "fixed" else None,
-                       forecaster=cfg.tasks[cell.task].forecaster if cell.rule != "fixed" else None,
-                       c_att=0.0 if cell.rule != "fixed" else None, gamma=cfg.gamma, t_min=cfg.t_min,
+def _base_spec(cfg: BenchmarkConfig, cell: CellKey, rule: str | None = None) -> EpisodeSpec:
+    return EpisodeSpec(cell.task, cell.checkpoint, cfg.cell_rule(cell.task, rule or cell.rule, cell.horizon),
                        disturbance=cfg.disturbances[cell.disturbance], max_steps=cfg.max_steps)
 
 
@@ -213,42 +233,44 @@ Progress = Callable[[str, int, int], None]
 
 
 def run_calibrations(cfg: BenchmarkConfig, progress: Progress | None = None) -> dict[str, Calibration]:
-    """C_att for every SA-like cell (global protocol); cached in ``calibration.jsonl``."""
-    out = Path(cfg.out)
-    out.mkdir(parents=True, exist_ok=True)
-    path = out / "calibration.jsonl"
-    done = {json.dumps(r["key"], sort_keys=True): Calibration.from_dict(r["calibration"]) for r in read_jsonl(path)}
-    wanted: dict[str, Cell] = {}  # one calibration per key; sa and random cells of a key share it
+    """The threshold of every calibrated cell (global protocol), by ``CalibrationKey.key()``;
+    cached in ``calibration.jsonl``."""
+    log = calibration_log(cfg.out)
+    done = {row.key.key(): (row.key, row.calibration) for row in log.read()}
+    wanted: dict[str, tuple[CalibrationKey, CellKey]] = {}  # one per key; matched cells share it
     for cell in cells(cfg):
-        if cell.rule in ("sa", "random"):
-            wanted.setdefault(json.dumps(_calibration_key(cell), sort_keys=True), cell)
-    for i, (key, cell) in enumerate(wanted.items()):
-        if key in done:
+        key = calibration_key(cell)
+        if key is not None:
+            wanted.setdefault(key.key(), (key, cell))
+    for i, (name_key, (key, cell)) in enumerate(wanted.items()):
+        if name_key in done:
             continue
-        name = f"calibrate {cell.task}/{cell.disturbance}/T_avg {cell.horizon}"
+        name = f"calibrate {cell.task}/{cell.disturbance}/{key.rule}/T_avg {cell.horizon}"
         if progress:
             progress(name, i, len(wanted))
         cal_cfg = replace(cfg.calibration, target_avg_horizon=float(cell.horizon))
-        known = [c for k, c in done.items() if json.loads(k)["task"] == cell.task
-                 and json.loads(k)["checkpoint"] == cell.checkpoint and c.c_att > 0]
+        known = [c for k, c in done.values() if (k.task, k.checkpoint, k.rule) == (key.task, key.checkpoint, key.rule)
+                 and c.c_att > 0]
         if known:  # same forecaster: start near a threshold already found (scaled by T_avg) rather than at 1
             cal_cfg = replace(cal_cfg, initial_c_att=known[-1].c_att * cell.horizon / known[-1].target_avg_horizon)
         tried = None if progress is None else (
             lambda c, m, name=name, i=i: progress(f"{name}: C_att {c:.4g} -> mean T_a {m:.2f}", i, len(wanted)))
-        result = calibrate(_base_spec(cfg, cell), cal_cfg, cfg.workers, cfg.threads, tried)
-        append_jsonl(path, {"key": _calibration_key(cell), "calibration": result.to_dict()})
-        done[key] = result
-    return done
+        result = calibrate(_base_spec(cfg, cell, key.rule), cal_cfg, cfg.workers, cfg.threads, tried)
+        log.append(CalibrationRow(key, result))
+        done[name_key] = (key, result)
+    return {k: c for k, (_, c) in done.items()}
 
 
-def episode_specs(cfg: BenchmarkConfig, calibrations: dict[str, Calibration]) -> list[tuple[Cell, EpisodeSpec]]:
+def episode_specs(cfg: BenchmarkConfig, calibrations: dict[str, Calibration]) -> list[tuple[CellKey, EpisodeSpec]]:
     out = []
     for cell in cells(cfg):
         spec = _base_spec(cfg, cell)
-        if cell.rule != "fixed":
-            cal = calibrations[json.dumps(_calibration_key(cell), sort_keys=True)]
-            spec = replace(spec, c_att=cal.c_att) if cell.rule == "sa" else replace(
-                spec, rule="random", forecaster=None, c_att=None, random_values=tuple(cal.horizons))
+        key = calibration_key(cell)
+        if key is not None:
+            cal = calibrations[key.key()]
+            rule = spec.rule.with_threshold(cal.c_att) if spec.rule.calibration == "threshold" else \
+                spec.rule.matched(cal.horizons)
+            spec = spec.with_rule(rule)
         out.extend((cell, spec.with_seed(s)) for s in cfg.seeds)
     return out
 
@@ -257,14 +279,15 @@ def check_inputs(cfg: BenchmarkConfig) -> None:
     """Every checkpoint and forecaster folder the sweep needs exists (before hours of work start)."""
     for task, entry in cfg.tasks.items():
         folders = [("checkpoint", c) for c in entry.checkpoints]
-        if any(r != "fixed" for r in cfg.rules) or cfg.pareto_target_avg_horizons:
-            folders.append(("forecaster", entry.forecaster))  # the config already checked it is named
+        rules = {c.rule for c in cells(cfg)} | {k.rule for c in cells(cfg) if (k := calibration_key(c)) is not None}
+        if any(getattr(cfg.cell_rule(task, r, cfg.target_avg_horizon), "forecaster", None) for r in rules):
+            folders.append(("forecaster", entry.forecaster))
         for kind, folder in folders:
             if not (Path(folder) / "config.json").is_file():
                 raise FileNotFoundError(f"tasks.{task}: {kind} {folder} has no config.json (train it first)")
 
 
-def _per_episode_job(args: tuple[EpisodeSpec, CalibrationConfig, int]) -> dict[str, Any]:
+def _per_episode_job(args: tuple[EpisodeSpec, CalibrationConfig, int]) -> EpisodeRow:
     spec, cal_cfg, threads = args
     return calibrate_per_episode(spec, [spec.seed], cal_cfg, threads)[0]
 
@@ -276,38 +299,33 @@ def run_benchmark(cfg: BenchmarkConfig, progress: Progress | None = None) -> Pat
     check_inputs(cfg)
     out = Path(cfg.out)
     calibrations = run_calibrations(cfg, progress)
-    results = out / "results.jsonl"
-    done = {(json.dumps(r["cell"], sort_keys=True), r["seed"]) for r in read_jsonl(results)}
-    todo = [(cell, spec) for cell, spec in episode_specs(cfg, calibrations)
-            if (json.dumps(_cell_record(cfg, cell), sort_keys=True), spec.seed) not in done]
-    by_identity = {(json.dumps(spec.identity(), sort_keys=True), spec.seed): cell for cell, spec in todo}
-    per_episode = [(c, s) for c, s in todo if cfg.protocol == "per-episode" and c.rule == "sa"]
-    regular = [(c, s) for c, s in todo if (c, s) not in per_episode]
+    log = episode_log(out)
+    done = {row.key() for row in log.read()}
+    todo = [(cell, spec) for cell, spec in episode_specs(cfg, calibrations) if (cell.key(), spec.seed) not in done]
+    per_episode = [(c, s) for c, s in todo if c.protocol == "per-episode"]
+    regular = [(c, s) for c, s in todo if c.protocol != "per-episode"]
+    by_identity = {(json.dumps(spec.identity(), sort_keys=True), spec.seed): cell for cell, spec in regular}
     total, finished = len(todo), 0
     for row in run_specs([s for _, s in regular], cfg.workers, cfg.threads):
-        cell = by_identity[(json.dumps(row["spec"], sort_keys=True), row["seed"])]
-        append_jsonl(results, {"cell": _cell_record(cfg, cell), **row})
+        row.cell = by_identity[(json.dumps(row.spec, sort_keys=True), row.seed)]
+        log.append(row)
         finished += 1
         if progress:
             progress("episodes", finished, total)
     if per_episode:
         cal = replace(cfg.calibration, episodes=1)
-        jobs = [(replace(s, c_att=1.0), replace(cal, target_avg_horizon=float(c.horizon)), cfg.threads)
+        jobs = [(s.with_rule(s.rule.with_threshold(1.0)), replace(cal, target_avg_horizon=float(c.horizon)), cfg.threads)
                 for c, s in per_episode]
         pool = mp.get_context("spawn").Pool(cfg.workers)
         try:
             for (cell, _), row in zip(per_episode, pool.imap(_per_episode_job, jobs)):
-                append_jsonl(results, {"cell": _cell_record(cfg, cell), **row})
+                row.cell = cell
+                log.append(row)
                 finished += 1
                 if progress:
                     progress("episodes (per-episode calibration)", finished, total)
         finally:
             pool.terminate()
             pool.join()
-    write_report(cfg, read_jsonl(results), read_jsonl(out / "calibration.jsonl"))
+    write_report(out, unique(log.read()), calibration_log(out).read())
     return out
-
-
-def _cell_record(cfg: BenchmarkConfig, cell: Cell) -> dict[str, Any]:
-    protocol = cfg.protocol if cell.rule == "sa" else "global"
-    return {**cell.key(), "protocol": protocol, "disturbance_config": cfg.disturbances[cell.disturbance].to_dict()}

@@ -16,6 +16,11 @@ from typing import Any
 
 import numpy as np
 
+from sahorizon.evaluation.jobs import EpisodeSpec, run_specs
+from sahorizon.evaluation.results import EpisodeRow, episode_log
+from sahorizon.paths import project_path
+from sahorizon.rules import FixedSpec
+
 TEST_SEED_START = 100_000
 SELECTION_SEED_START = 200_000
 
@@ -33,7 +38,7 @@ class EvalConfig:
     num_inference_steps: int | None = None
 
     def __post_init__(self) -> None:
-        from sahorizon.envs.tasks import get_task
+        from sahorizon.tasks import get_task
 
         get_task(self.task)
         for name in ("exec_horizon", "episodes", "workers", "threads"):
@@ -47,8 +52,8 @@ class EvalConfig:
         return range(self.seed_start, self.seed_start + self.episodes)
 
     def identity(self) -> dict[str, Any]:
-        """What must match for two result lines to belong to the same evaluation."""
-        return {"checkpoint": str(Path(self.checkpoint).resolve()), "task": self.task,
+        """What must match for two result rows to belong to the same evaluation."""
+        return {"checkpoint": project_path(self.checkpoint), "task": self.task,
                 "exec_horizon": self.exec_horizon, "sampler": self.sampler,
                 "num_inference_steps": self.num_inference_steps}
 
@@ -80,73 +85,55 @@ def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, flo
     return (max(0.0, centre - half), min(1.0, centre + half))
 
 
-def summarize(results: list[dict[str, Any]]) -> EvalSummary:
+def summarize(results: list[EpisodeRow]) -> EvalSummary:
     n = len(results)
-    succ = sum(bool(r["success"]) for r in results)
-    sample_ms = [c["sample_seconds"] * 1e3 for r in results for c in r.get("chunks", [])]
-    horizons = [c["exec_horizon"] for r in results for c in r.get("chunks", [])]
+    succ = sum(bool(r.success) for r in results)
+    sample_ms = [c.sample_seconds * 1e3 for r in results for c in r.chunks]
+    horizons = [c.exec_horizon for r in results for c in r.chunks]
     return EvalSummary(
         episodes=n,
         successes=succ,
         success_rate=succ / n if n else float("nan"),
         ci95=wilson_interval(succ, n),
-        mean_length=float(np.mean([r["length"] for r in results])) if n else float("nan"),
-        samplings_per_episode=float(np.mean([r["num_samplings"] for r in results])) if n else float("nan"),
+        mean_length=float(np.mean([r.length for r in results])) if n else float("nan"),
+        samplings_per_episode=float(np.mean([r.num_samplings for r in results])) if n else float("nan"),
         mean_exec_horizon=float(np.mean(horizons)) if horizons else float("nan"),
         sample_ms_mean=float(np.mean(sample_ms)) if sample_ms else float("nan"),
         sample_ms_p95=float(np.percentile(sample_ms, 95)) if sample_ms else float("nan"),
     )
 
 
-def read_results(path: Path, identity: dict[str, Any] | None = None) -> list[dict[str, Any]]:
-    """Result lines of ``path``; lines of another evaluation (different identity) are refused."""
-    from sahorizon.evaluation.jobs import iter_jsonl
-
+def read_results(path: Path, identity: dict[str, Any] | None = None) -> list[EpisodeRow]:
+    """Result rows of ``path``; rows of another evaluation (different identity) are refused."""
     out = []
-    for lineno, row in iter_jsonl(path):
-        if identity is not None and row.get("eval") != identity:
-            raise ValueError(f"{path}:{lineno}: holds results of another evaluation "
-                             f"({row.get('eval')}); use a new --out or delete it")
+    for where, row in episode_log(path.parent, path.name).iter():
+        if identity is not None and row.eval != identity:
+            raise ValueError(f"{where}: holds results of another evaluation ({row.eval}); use a new --out or delete it")
         out.append(row)
     return out
 
 
-class SamplerOverride:
-    """Evaluate a diffusion checkpoint with another sampler (one net: DDPM-100 and DDIM-16)."""
-
-    def __init__(self, policy: Any, sampler: str | None, num_inference_steps: int | None):
-        self.policy, self.sampler, self.num_inference_steps = policy, sampler, num_inference_steps
-        self.spec = policy.spec
-
-    def predict_chunk(self, obs: Any, generator: Any = None) -> Any:
-        return self.policy.predict_chunk(obs, generator=generator, sampler=self.sampler,
-                                         num_inference_steps=self.num_inference_steps)
-
-
-def eval_specs(cfg: EvalConfig, seeds: list[int]) -> list[Any]:
-    from sahorizon.evaluation.jobs import EpisodeSpec
-
-    base = EpisodeSpec(cfg.task, str(cfg.checkpoint), "fixed", exec_horizon=cfg.exec_horizon,
+def eval_specs(cfg: EvalConfig, seeds: list[int]) -> list[EpisodeSpec]:
+    base = EpisodeSpec(cfg.task, str(cfg.checkpoint), FixedSpec(cfg.exec_horizon),
                        sampler=cfg.sampler, num_inference_steps=cfg.num_inference_steps)
     return [base.with_seed(s) for s in seeds]
 
 
-def evaluate(cfg: EvalConfig, out: Path, progress: Callable[[dict[str, Any]], None] | None = None
-             ) -> tuple[EvalSummary, list[dict[str, Any]]]:
+def evaluate(cfg: EvalConfig, out: Path, progress: Callable[[EpisodeRow], None] | None = None
+             ) -> tuple[EvalSummary, list[EpisodeRow]]:
     """Run the missing seeds of ``cfg`` and append them to ``out``; returns the summary of all."""
-    from sahorizon.evaluation.jobs import append_jsonl, run_specs
-
     out.parent.mkdir(parents=True, exist_ok=True)
+    log = episode_log(out.parent, out.name)
     done = read_results(out, cfg.identity())
     wanted = set(cfg.seeds)
-    rows = [r for r in done if r["seed"] in wanted]
-    done_seeds = {r["seed"] for r in rows}
+    rows = [r for r in done if r.seed in wanted]
+    done_seeds = {r.seed for r in rows}
     todo = [s for s in cfg.seeds if s not in done_seeds]
     for row in run_specs(eval_specs(cfg, todo), cfg.workers, cfg.threads) if todo else iter(()):
-        row["eval"] = cfg.identity()
-        append_jsonl(out, row)
+        row.eval = cfg.identity()
+        log.append(row)
         rows.append(row)
         if progress:
             progress(row)
-    rows.sort(key=lambda r: r["seed"])
+    rows.sort(key=lambda r: r.seed)
     return summarize(rows), rows

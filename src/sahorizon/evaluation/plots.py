@@ -9,6 +9,8 @@ from typing import Any
 
 import numpy as np
 
+from sahorizon.evaluation.results import EpisodeRow
+
 
 def _plt():
     import matplotlib
@@ -19,39 +21,39 @@ def _plt():
     return plt
 
 
-def plot_sa_episode(row: dict[str, Any], path: Path) -> Path:
+def plot_sa_episode(row: EpisodeRow, path: Path) -> Path:
     """The executed part of each chunk's forecast, stitched along the episode; a line per sampling."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(8, 3.2))
-    for chunk in row["chunks"]:
-        forecast = chunk.get("info", {}).get("forecast")
-        t0, t_a = chunk["step"], chunk["exec_horizon"]
+    for chunk in row.chunks:
+        forecast = chunk.info.get("forecast")
+        t0, t_a = chunk.step, chunk.exec_horizon
         if forecast is not None:
             steps = np.arange(t0, t0 + len(forecast))
             ax.plot(steps, forecast, color="0.8", lw=0.8)  # the whole forecast, faint
             ax.plot(steps[:t_a], forecast[:t_a], color="C0", lw=1.5)
         ax.axvline(t0, color="C3", lw=0.6, alpha=0.7)
-    cell = row["cell"]
+    cell = row.cell
     ax.set_yscale("log")
     ax.set_xlabel("control step (red: chunk sampled)")
     ax.set_ylabel("forecast SA")
-    ax.set_title(f"{cell['task']} / {cell['disturbance']}: seed {row['seed']}, "
-                 f"{'success' if row['success'] else 'failure'}, {row['num_samplings']} samplings, "
-                 f"mean T_a {row['mean_exec_horizon']:.1f}")
+    ax.set_title(f"{cell.task} / {cell.disturbance}: seed {row.seed}, "
+                 f"{'success' if row.success else 'failure'}, {row.num_samplings} samplings, "
+                 f"mean T_a {row.mean_exec_horizon:.1f}")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
 
 
-def plot_horizon_histogram(rows_by_rule: dict[str, list[dict[str, Any]]], title: str, path: Path) -> Path:
+def plot_horizon_histogram(rows_by_rule: dict[str, list[EpisodeRow]], title: str, path: Path) -> Path:
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6, 3.2))
-    t_h = max((len(c.get("info", {}).get("forecast", [])) for rs in rows_by_rule.values() for r in rs for c in r["chunks"]),
-              default=0) or max(c["exec_horizon"] for rs in rows_by_rule.values() for r in rs for c in r["chunks"])
+    t_h = max((len(c.info.get("forecast", [])) for rs in rows_by_rule.values() for r in rs for c in r.chunks),
+              default=0) or max(c.exec_horizon for rs in rows_by_rule.values() for r in rs for c in r.chunks)
     bins = np.arange(0.5, t_h + 1.5)
     for rule, rows in sorted(rows_by_rule.items()):
-        values = [c["exec_horizon"] for r in rows for c in r["chunks"]]
+        values = [c.exec_horizon for r in rows for c in r.chunks]
         ax.hist(values, bins=bins, histtype="step", lw=1.5, density=True,
                 label=f"{rule} (mean {np.mean(values):.1f})")
     ax.set_xlabel("T_a")
@@ -90,22 +92,22 @@ def plot_pareto(summaries: list[Any], task: str, path: Path) -> Path:
     return path
 
 
-def plot_all(rows: list[dict[str, Any]], summaries: list[Any], directory: Path) -> dict[str, Path]:
+def plot_all(rows: list[EpisodeRow], summaries: list[Any], directory: Path) -> dict[str, Path]:
     directory.mkdir(parents=True, exist_ok=True)
     paths: dict[str, Path] = {}
-    groups: dict[tuple[str, str], list[dict[str, Any]]] = defaultdict(list)
+    groups: dict[tuple[str, str], list[EpisodeRow]] = defaultdict(list)
     for r in rows:
-        groups[(r["cell"]["task"], r["cell"]["disturbance"])].append(r)
+        groups[(r.cell.task, r.cell.disturbance)].append(r)
     main = {s.horizon for s in summaries if s.rule == "random"} or {s.horizon for s in summaries}
     for (task, dist), group in sorted(groups.items()):
-        sa = sorted((r for r in group if r["cell"]["rule"] == "sa"), key=lambda r: r["seed"])
+        sa = sorted((r for r in group if r.cell.rule == "sa"), key=lambda r: r.seed)
         if sa:
             name = f"sa_episode_{task}_{dist}.png"
             paths[name] = plot_sa_episode(sa[0], directory / name)
-        by_rule: dict[str, list[dict[str, Any]]] = defaultdict(list)
+        by_rule: dict[str, list[EpisodeRow]] = defaultdict(list)
         for r in group:
-            if int(r["cell"]["horizon"]) in main:
-                by_rule[r["cell"]["rule"]].append(r)
+            if r.cell.horizon in main:
+                by_rule[r.cell.rule].append(r)
         if by_rule:
             name = f"horizons_{task}_{dist}.png"
             paths[name] = plot_horizon_histogram(by_rule, f"{task} / {dist}: T_a per chunk", directory / name)

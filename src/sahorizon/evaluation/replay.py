@@ -18,15 +18,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sahorizon.attention.diagnose import gripper_events
-from sahorizon.evaluation.calibrate import CalibrationConfig, bisect_c_att
-from sahorizon.horizon import sa_horizon
+from sahorizon.horizon import sa_horizon, sa_rate
+from sahorizon.rules.threshold import bisect_threshold
+from sahorizon.timeline import chunk_index_matrix
 
 
 def label_windows(att: np.ndarray, pred_horizon: int) -> np.ndarray:
     """Per-step labels ``(T,)`` -> the forecast a perfect forecaster would give at each step ``(T, T_H)``."""
     att = np.asarray(att, dtype=np.float64)
-    padded = np.concatenate([att, np.full(pred_horizon - 1, att[-1])])
-    return np.lib.stride_tricks.sliding_window_view(padded, pred_horizon).copy()
+    return att[chunk_index_matrix(len(att), pred_horizon)]
 
 
 def replay_schedule(forecasts: np.ndarray, c_att: float, gamma: float = 0.5, t_min: int = 1) -> list[tuple[int, int]]:
@@ -73,9 +73,9 @@ def replay(forecasts: dict[str, np.ndarray], actions: dict[str, np.ndarray], tar
         horizons = [t_a for s in schedules.values() for _, t_a in s]
         return float(np.mean(horizons)), horizons, schedules
 
-    typical = float(np.median(np.concatenate([forecasts[n][:, 0] for n in names]) ** (1.0 / (2 * gamma + 1))))
-    cal, schedules = bisect_c_att(measure, CalibrationConfig(target_avg_horizon, 0.5, max_iterations=40,
-                                                             initial_c_att=max(typical * target_avg_horizon, 1e-12)))
+    typical = float(np.median(sa_rate(np.concatenate([forecasts[n][:, 0] for n in names]), gamma)))
+    cal, schedules = bisect_threshold(measure, target_avg_horizon, 0.5, max_iterations=40,
+                                      initial=max(typical * target_avg_horizon, 1e-12))
     groups: dict[str, list[int]] = {"grasp": [], "release": [], "other": []}
     for n in names:
         events = gripper_events(actions[n])
@@ -83,7 +83,7 @@ def replay(forecasts: dict[str, np.ndarray], actions: dict[str, np.ndarray], tar
             kind = next((k for e, k in events if e - window <= t < e), "other")
             groups[kind].append(t_a)
     before = {k: float(np.mean(v)) for k, v in groups.items() if k != "other" and v}
-    return ReplayResult(cal.c_att, cal.mean_exec_horizon, cal.converged, before,
+    return ReplayResult(cal.threshold, cal.mean_exec_horizon, cal.converged, before,
                         {k: len(groups[k]) for k in before}, float(np.mean(groups["other"])),
                         len(names), window, schedules)
 
@@ -92,8 +92,7 @@ def forecaster_windows(forecaster, episode) -> np.ndarray:
     """The forecaster's output ``(T, T_H)`` on each step's own dataset action window (padded past the end)."""
     t_h = forecaster.config.pred_horizon
     x = forecaster.features.episode(episode.obs)  # (T, D_x)
-    actions = np.concatenate([episode.actions, np.repeat(episode.actions[-1:], t_h - 1, axis=0)])
-    chunks = np.lib.stride_tricks.sliding_window_view(actions, (t_h, actions.shape[1]))[:, 0]  # (T, T_H, 7)
+    chunks = episode.actions[chunk_index_matrix(episode.length, t_h)]  # (T, T_H, 7)
     return forecaster.predict(x, chunks)
 
 

@@ -15,11 +15,12 @@ import math
 from collections import defaultdict
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from sahorizon.evaluation.evaluate import wilson_interval
+from sahorizon.evaluation.results import CalibrationRow, EpisodeRow
+from sahorizon.execution import ChunkRecord
 
 
 @dataclass
@@ -55,57 +56,57 @@ class Difference:
     ci95: tuple[float, float]
 
 
-def summarize_cells(rows: list[dict[str, Any]]) -> list[CellSummary]:
-    groups: dict[tuple, list[dict[str, Any]]] = defaultdict(list)
+def summarize_cells(rows: list[EpisodeRow]) -> list[CellSummary]:
+    groups: dict[tuple, list[EpisodeRow]] = defaultdict(list)
     for r in rows:
-        c = r["cell"]
-        groups[(c["task"], c["disturbance"], c["rule"], int(c["horizon"]), c.get("protocol", "global"))].append(r)
+        c = r.cell
+        groups[(c.task, c.disturbance, c.rule, c.horizon, c.protocol)].append(r)
     out = []
     for (task, dist, rule, horizon, protocol), group in sorted(groups.items()):
         per_ckpt: dict[str, list[bool]] = defaultdict(list)
         for r in group:
-            per_ckpt[r["cell"]["checkpoint"]].append(bool(r["success"]))
+            per_ckpt[r.cell.checkpoint].append(bool(r.success))
         rates = [float(np.mean(v)) for v in per_ckpt.values()]
-        horizons = [c["exec_horizon"] for r in group for c in r["chunks"]]
-        succ = sum(bool(r["success"]) for r in group)
+        horizons = [c.exec_horizon for r in group for c in r.chunks]
+        succ = sum(bool(r.success) for r in group)
         at_trigger = [t for t in (_trigger_horizon(r) for r in group) if t is not None]
         out.append(CellSummary(
             task, dist, rule, horizon, protocol, len(per_ckpt), len(group), succ,
             float(np.mean(rates)), float(np.std(rates, ddof=1)) if len(rates) > 1 else 0.0,
             wilson_interval(succ, len(group)),
             float(np.mean(horizons)) if horizons else float("nan"),
-            float(np.mean([r["num_samplings"] for r in group])), float(np.mean([r["length"] for r in group])),
+            float(np.mean([r.num_samplings for r in group])), float(np.mean([r.length for r in group])),
             float(np.mean(at_trigger)) if at_trigger else float("nan")))
     return out
 
 
-def _trigger_horizon(row: dict[str, Any]) -> int | None:
+def _trigger_horizon(row: EpisodeRow) -> int | None:
     chunk = trigger_chunk(row)
-    return None if chunk is None else int(chunk["exec_horizon"])
+    return None if chunk is None else int(chunk.exec_horizon)
 
 
-def trigger_chunk(row: dict[str, Any]) -> dict[str, Any] | None:
+def trigger_chunk(row: EpisodeRow) -> ChunkRecord | None:
     """The chunk being executed when the disturbance first acted (it is blind to it until resampling).
 
     The disturbance acts after control step ``trigger_step`` (1-based count of steps taken), so the
     first observation that shows it is ``o_{trigger_step}``; the chunk covering that step decides
     how long the policy keeps executing without looking. None if the disturbance never acted.
     """
-    trigger = row.get("meta", {}).get("disturbance", {}).get("trigger_step")
+    trigger = row.trigger_step
     if trigger is None:
         return None
-    for chunk in row["chunks"]:
-        if chunk["step"] <= trigger < chunk["step"] + chunk["exec_horizon"]:
+    for chunk in row.chunks:
+        if chunk.step <= trigger < chunk.step + chunk.exec_horizon:
             return chunk
     return None
 
 
-def reaction_delay(row: dict[str, Any]) -> int | None:
+def reaction_delay(row: EpisodeRow) -> int | None:
     """Control steps from the disturbance's first visible observation to the next sampling (≥ 1)."""
     chunk = trigger_chunk(row)
     if chunk is None:
         return None
-    return int(chunk["step"] + chunk["exec_horizon"] - row["meta"]["disturbance"]["trigger_step"])
+    return int(chunk.step + chunk.exec_horizon - row.trigger_step)
 
 
 def newcombe_interval(s1: int, n1: int, s2: int, n2: int) -> tuple[float, float]:
@@ -159,29 +160,53 @@ def write_csv(summaries: list[CellSummary], path: Path) -> None:
             writer.writerow(row)
 
 
-def write_report(cfg: Any, rows: list[dict[str, Any]], calibrations: list[dict[str, Any]]) -> dict[str, Path]:
-    """``table.md``, ``table.csv`` and ``plots/*.png`` in ``cfg.out``; returns the paths."""
+def report_markdown(rows: list[EpisodeRow], calibrations: list[CalibrationRow], title: str) -> str:
+    """The benchmark's tables from its rows alone: what ``table.md`` holds and ``sahorizon report`` prints."""
+    summaries = summarize_cells(rows)
+    seeds = sorted({r.seed for r in rows})
+    text = f"{len(rows)} episodes; test seeds {_seed_range(seeds)}"
+    if calibrations:  # a sweep of fixed horizons calibrates nothing
+        cal_seeds = sorted({s for c in calibrations for s in c.calibration.seeds})
+        protocols = sorted({r.cell.protocol for r in rows if calibration_rule(r.cell.rule)} or {"global"})
+        text += f"; calibration seeds {_seed_range(cal_seeds)} ({', '.join(protocols)} protocol)"
+    header = [f"# Benchmark {title}", "", text + ".", ""]
+    for c in calibrations:
+        k, cal = c.key, c.calibration
+        rule = "" if k.rule == "sa" else f" [{k.rule}]"
+        header.append(f"- C_att{rule} {k.task}/{k.disturbance}/T_avg {k.target_avg_horizon} "
+                      f"({_run_name(k.checkpoint)}): {cal.c_att:.4g}, calibration mean T_a "
+                      f"{cal.mean_exec_horizon:.2f}{'' if cal.converged else ' (NOT converged)'}")
+    return "\n".join(header) + "\n\n" + markdown_table(summaries, differences(summaries))
+
+
+def calibration_rule(name: str) -> bool:
+    from sahorizon.rules import RULES
+
+    spec = RULES.get(name)
+    return spec is not None and spec.calibration == "threshold"
+
+
+def _seed_range(seeds: list[int]) -> str:
+    if not seeds:
+        return "none"
+    contiguous = seeds[-1] - seeds[0] + 1 == len(seeds)
+    return f"{seeds[0]}–{seeds[-1]}" + ("" if contiguous else f" ({len(seeds)} seeds)")
+
+
+def write_report(out: str | Path, rows: list[EpisodeRow], calibrations: list[CalibrationRow],
+                 plots: str | Path | None = None, title: str | None = None) -> dict[str, Path]:
+    """``table.md``, ``table.csv`` in ``out`` and ``plots/*.png`` (in ``plots``, default ``out/plots``)."""
     from sahorizon.evaluation.plots import plot_all
 
-    out = Path(cfg.out)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
     summaries = summarize_cells(rows)
-    diffs = differences(summaries)
     md = out / "table.md"
-    seeds = f"{len(rows)} episodes; test seeds {cfg.seed_start}–{cfg.seed_start + cfg.episodes - 1}"
-    if calibrations:  # a sweep of fixed horizons calibrates nothing
-        seeds += (f"; calibration seeds {cfg.calibration.seed_start}–"
-                  f"{cfg.calibration.seed_start + cfg.calibration.episodes - 1} ({cfg.protocol} protocol)")
-    header = [f"# Benchmark {out.name}", "", seeds + ".", ""]
-    for c in calibrations:
-        k, cal = c["key"], c["calibration"]
-        header.append(f"- C_att {k['task']}/{k['disturbance']}/T_avg {k['target_avg_horizon']} "
-                      f"({_run_name(k['checkpoint'])}): {cal['c_att']:.4g}, calibration mean T_a "
-                      f"{cal['mean_exec_horizon']:.2f}{'' if cal['converged'] else ' (NOT converged)'}")
-    md.write_text("\n".join(header) + "\n\n" + markdown_table(summaries, diffs))
+    md.write_text(report_markdown(rows, calibrations, title or out.name))
     csv_path = out / "table.csv"
     write_csv(summaries, csv_path)
     paths = {"table.md": md, "table.csv": csv_path}
-    paths.update(plot_all(rows, summaries, out / "plots"))
+    paths.update(plot_all(rows, summaries, Path(plots) if plots is not None else out / "plots"))
     return paths
 
 

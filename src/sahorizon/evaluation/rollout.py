@@ -2,33 +2,14 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
-from typing import Any
-
 import numpy as np
 import torch
 
 from sahorizon.envs.protocol import Env
-from sahorizon.execution import ChunkExecutor, ChunkRecord, HorizonRule
+from sahorizon.evaluation.results import EpisodeResult
+from sahorizon.execution import ChunkExecutor
 from sahorizon.policies.base import ChunkPolicy
-
-
-@dataclass
-class EpisodeResult:
-    seed: int
-    success: bool
-    length: int  # control steps taken
-    num_samplings: int  # chunks sampled
-    mean_exec_horizon: float  # mean T_a over the episode's chunks
-    mean_sample_seconds: float
-    chunks: list[ChunkRecord] = field(default_factory=list)
-    meta: dict[str, Any] = field(default_factory=dict)
-
-    def to_dict(self, with_chunks: bool = True) -> dict[str, Any]:
-        out = asdict(self)
-        if not with_chunks:
-            out.pop("chunks")
-        return out
+from sahorizon.rules.base import HorizonRule
 
 
 def episode_generator(seed: int) -> torch.Generator:

@@ -9,8 +9,8 @@ queue and no episode state; the executor decides how many actions of a chunk to 
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from dataclasses import dataclass, field
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 import torch
@@ -84,6 +84,27 @@ class PolicySpec:
         return sum(d for _, d in self.obs_dims)
 
 
+@dataclass(frozen=True)
+class SamplingTrace:
+    """What a sampler saw while producing a chunk, for horizon rules that read it (DESIGN.md).
+
+    ``denoised``: the clean-action estimate after each denoising step, ``(K, B, T_H, 7)`` in env
+    space (for diffusion: the scheduler's ``pred_original_sample``; a 1-step sampler has K = 1).
+    ``info``: anything else a policy family records (e.g. the timesteps).
+    """
+
+    denoised: np.ndarray
+    info: Mapping[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class TracedChunk:
+    """``predict_chunk(..., trace=True)``: the chunk ``(B, T_H, 7)`` and its sampling trace."""
+
+    actions: torch.Tensor
+    trace: SamplingTrace
+
+
 @runtime_checkable
 class ChunkPolicy(Protocol):
     """A policy that returns whole action chunks and holds no per-episode state."""
@@ -94,9 +115,11 @@ class ChunkPolicy(Protocol):
         self,
         obs: Mapping[str, np.ndarray | torch.Tensor],
         generator: torch.Generator | None = None,
-    ) -> torch.Tensor:
+        trace: bool = False,
+    ) -> torch.Tensor | TracedChunk:
         """``{key: (B, To, D)}`` raw observations -> ``(B, T_H, 7)`` env actions (un-normalised, axis-angle).
 
         Extra keys in ``obs`` are ignored; ``generator`` seeds every random draw of the call.
+        With ``trace=True`` a :class:`TracedChunk` (the same actions and what the sampler saw).
         """
         ...

@@ -29,8 +29,8 @@ from torch import nn
 
 from sahorizon.data.normalizer import MinMaxNormalizer
 from sahorizon.data.rotation import actions_from_rot6d
-from sahorizon.policies._config import check_fields, did_you_mean
-from sahorizon.policies.base import ENV_ACTION_DIM, ObsDims, PolicySpec, freeze_obs_dims
+from sahorizon.config import check_fields, did_you_mean
+from sahorizon.policies.base import ENV_ACTION_DIM, ObsDims, PolicySpec, SamplingTrace, TracedChunk, freeze_obs_dims
 from sahorizon.policies.unet import ConditionalUnet1D, UNetConfig
 
 ACTION_KEY = "action"  # the normaliser field of the actions, as in data/dataset.py
@@ -216,15 +216,18 @@ class DiffusionPolicy(nn.Module):
         self,
         obs: Mapping[str, np.ndarray | torch.Tensor],
         generator: torch.Generator | None = None,
+        trace: bool = False,
         *,
         sampler: str | None = None,
         num_inference_steps: int | None = None,
-    ) -> torch.Tensor:
+    ) -> torch.Tensor | TracedChunk:
         """``{key: (B, To, D)}`` raw observations -> ``(B, T_H, 7)`` env actions, float32.
 
         ``sampler`` / ``num_inference_steps`` override the config for this call, so one trained
         network can be evaluated with DDPM-100 and DDIM-16. ``generator`` seeds the initial
-        noise and DDPM's per-step noise: equal seeds give equal chunks.
+        noise and DDPM's per-step noise: equal seeds give equal chunks. ``trace=True`` also
+        returns the clean-action estimate after every denoising step (``(K, B, T_H, 7)``, env
+        space), at the cost of converting each one; the chunk itself is unchanged.
         """
         sampler, steps = self.config.resolve_sampler(sampler, num_inference_steps)
         with torch.no_grad():
@@ -233,11 +236,19 @@ class DiffusionPolicy(nn.Module):
             scheduler.set_timesteps(steps, device=cond.device)
             shape = (cond.shape[0], self.config.pred_horizon, self.config.action_dim)
             x = _randn(shape, generator, cond.device, cond.dtype)  # (B, T_H, A), A^K ~ N(0, I)
+            denoised = []
             for k in scheduler.timesteps:
                 model_output = self.net(x, k, cond)
-                x = scheduler.step(model_output, k, x, generator=generator).prev_sample
-            actions = self.normalizer.unnormalize(ACTION_KEY, x)  # (B, T_H, A) physical
-            return self._to_env_actions(actions)
+                out = scheduler.step(model_output, k, x, generator=generator)
+                x = out.prev_sample
+                if trace:
+                    x0 = self.normalizer.unnormalize(ACTION_KEY, out.pred_original_sample)
+                    denoised.append(self._to_env_actions(x0))  # (B, T_H, 7)
+            actions = self._to_env_actions(self.normalizer.unnormalize(ACTION_KEY, x))  # (B, T_H, 7)
+            if not trace:
+                return actions
+            info = {"sampler": sampler, "timesteps": [int(k) for k in scheduler.timesteps]}
+            return TracedChunk(actions, SamplingTrace(torch.stack(denoised).numpy(), info))
 
     # ------------------------------------------------------------------ helpers
 
