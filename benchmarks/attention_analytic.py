@@ -22,7 +22,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--threads", type=int, default=2)
     args = parser.parse_args()
-    from sahorizon.attention import EstimatorConfig, SpatialAttentionEstimator
+    from sahorizon.attention import EstimatorConfig
+    from sahorizon.training.scores import fit_estimator
 
     sigma_a = 0.2
 
@@ -34,7 +35,7 @@ def main() -> None:
     a = f(o) + sigma_a * rng.normal(size=(len(o), 1))
     cfg = EstimatorConfig(hidden=256, depth=3, steps=2500, batch_size=512, lr=2e-3, threads=args.threads)
     start = time.perf_counter()
-    est = SpatialAttentionEstimator.fit(o, a, config=cfg, seed=0)
+    est = fit_estimator(o, a, config=cfg, seed=0)
     print(f"fit: {time.perf_counter() - start:.0f} s (2500 steps, MLP 3x256, {args.threads} threads)")
     for r in est.report.heldout:
         print(f"  held-out sigma {r.sigma:5.3f}: gain {r.gain:+.1%} (± {r.gain_stderr:.1%})")

@@ -2,10 +2,10 @@
 
 import numpy as np
 import pytest
-import torch
 from scipy.stats import spearmanr
 
 from sahorizon.attention import EstimatorConfig, SpatialAttentionEstimator
+from sahorizon.training.scores import fit_estimator
 
 SIGMA_A = 0.2  # action noise of the analytic policy a = f(o) + σ_a ε
 FAST = EstimatorConfig(hidden=256, depth=3, steps=2500, batch_size=512, lr=2e-3, threads=1)
@@ -38,7 +38,7 @@ def mean_attention(est, f, o_test, rng, n_actions=64, space="raw"):
 def nonlinear_fit():
     rng = np.random.default_rng(0)
     o, a = pairs(nonlinear, 20000, rng)
-    return SpatialAttentionEstimator.fit(o, a, config=FAST, seed=0)
+    return fit_estimator(o, a, config=FAST, seed=0)
 
 
 def test_nonlinear_gaussian_policy_matches_truth(nonlinear_fit):
@@ -55,7 +55,7 @@ def test_nonlinear_gaussian_policy_matches_truth(nonlinear_fit):
 def test_constant_attention_of_a_linear_policy():
     rng = np.random.default_rng(2)
     o, a = pairs(linear, 20000, rng)
-    est = SpatialAttentionEstimator.fit(o, a, config=FAST, seed=0)
+    est = fit_estimator(o, a, config=FAST, seed=0)
     o_test = rng.uniform(-0.9, 0.9, (100, 2))
     est_att = mean_attention(est, linear, o_test, rng)
     truth = (0.8**2 + 0.4**2) / SIGMA_A**2
@@ -102,22 +102,3 @@ def test_bad_input_names_the_problem(nonlinear_fit):
         nonlinear_fit.attention(np.array([[0.0, 0.0], [np.nan, 0.0]]), np.zeros((2, 1)))
     with pytest.raises(ValueError, match="space"):
         nonlinear_fit.attention(np.zeros((1, 2)), np.zeros((1, 1)), space="latent")
-
-
-def test_resume_reproduces_an_uninterrupted_fit(tmp_path):
-    rng = np.random.default_rng(5)
-    o, a = pairs(nonlinear, 500, rng)
-    cfg = EstimatorConfig(hidden=16, depth=1, steps=120, batch_size=32, warmup_steps=2, threads=1)
-    whole = SpatialAttentionEstimator.fit(o, a, config=cfg, seed=3)
-
-    def interrupt(step, loss):
-        if step >= 60:
-            raise KeyboardInterrupt
-
-    with pytest.raises(KeyboardInterrupt):
-        SpatialAttentionEstimator.fit(o, a, config=cfg, seed=3, state_dir=tmp_path / "s", save_every=40,
-                                      progress=interrupt)
-    resumed = SpatialAttentionEstimator.fit(o, a, config=cfg, seed=3, state_dir=tmp_path / "s", save_every=40)
-    for (k, v), (_, w) in zip(whole.net.state_dict().items(), resumed.net.state_dict().items()):
-        assert torch.equal(v, w), k
-    np.testing.assert_array_equal(whole.attention(o[:5], a[:5]), resumed.attention(o[:5], a[:5]))

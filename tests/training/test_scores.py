@@ -1,13 +1,16 @@
 """Cross-fitted score models on real scripted demos: each demo is labelled by the fold model that
 did not train on it, all folds share one normalised space and one read-out σ."""
 
+import json
+
 import numpy as np
 import pytest
+import torch
 
 from sahorizon.attention.estimator import EstimatorConfig
 from sahorizon.attention.labels import CrossFitScores, label_demos, load_scores, read_labels
 from sahorizon.data.hdf5 import DemoFile
-from sahorizon.training.scores import ScoreTrainConfig, train_scores
+from sahorizon.training.scores import ScoreTrainConfig, fit_estimator, train_scores
 
 TINY = EstimatorConfig(hidden=32, depth=1, steps=20, batch_size=64, threads=1)
 
@@ -47,3 +50,27 @@ def test_crossfit_labels_are_out_of_fold(lift_demos, tmp_path):
     assert again.models[2].estimator.label_sigma == result.models[2].estimator.label_sigma
     with pytest.raises(KeyError, match="demo_9"):
         loaded.for_demo("demo_9")
+
+
+def test_fit_resumes_bit_for_bit_after_ctrl_c(tmp_path):
+    rng = np.random.default_rng(5)
+    o = rng.uniform(-1, 1, (500, 2))
+    a = np.sin(2 * o[:, :1]) + 0.2 * rng.normal(size=(500, 1))
+    cfg = EstimatorConfig(hidden=16, depth=1, steps=120, batch_size=32, warmup_steps=2, threads=1)
+    whole = fit_estimator(o, a, config=cfg, seed=3)
+
+    def interrupt(step, loss):
+        if step >= 60:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        fit_estimator(o, a, config=cfg, seed=3, state_dir=tmp_path / "s", save_every=40, progress=interrupt)
+    # progress comes every 50 steps (0-based 0, 50, 100): the interrupt at 100 is saved, after 101 updates
+    assert json.loads((tmp_path / "s" / "state.json").read_text())["step"] == 101
+    with pytest.raises(ValueError, match="another fit"):
+        fit_estimator(o, a, config=cfg, seed=4, state_dir=tmp_path / "s")
+    resumed = fit_estimator(o, a, config=cfg, seed=3, state_dir=tmp_path / "s", save_every=40)
+    for (k, v), (_, w) in zip(whole.net.state_dict().items(), resumed.net.state_dict().items()):
+        assert torch.equal(v, w), k
+    assert resumed.report.final_loss == whole.report.final_loss
+    np.testing.assert_array_equal(whole.attention(o[:5], a[:5]), resumed.attention(o[:5], a[:5]))

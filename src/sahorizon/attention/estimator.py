@@ -14,9 +14,10 @@ floor on each range, so a near-constant dimension is not blown up). ``space="nor
 returns ``||∇_x log π||²``; ``space="raw"`` applies the chain rule
 ``∇_o = diag(dx/do) ∇_x`` with ``dx/do = 2 / (hi − lo)`` per dimension.
 
-Public API (external checks call it exactly so)::
+Training lives in :mod:`sahorizon.training.scores` (the one training loop; this package imports
+nothing from ``sahorizon.training``). Public API::
 
-    est = SpatialAttentionEstimator.fit(obs, actions, config=None, seed=0)   # (N, D_o), (N, D_a)
+    est = fit_estimator(obs, actions, config=None, seed=0)   # sahorizon.training.scores; (N, D_o), (N, D_a)
     att = est.attention(obs, actions, space="raw")                           # (N,)
     est.save(dir); SpatialAttentionEstimator.load(dir)
 """
@@ -25,7 +26,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -34,11 +35,9 @@ import numpy as np
 import torch
 
 from sahorizon.attention.score import ScoreNet, ScoreNetConfig
+from sahorizon.config import check_fields
 from sahorizon.data.normalizer import MinMaxNormalizer
 from sahorizon.model_dir import WEIGHTS_FILE, CheckpointError, load_model_dir, save_model_dir
-from sahorizon.policies._config import check_fields
-from sahorizon.training.schedule import warmup_cosine
-from sahorizon.training.state import STATE_JSON, load_train_state, save_train_state
 
 
 @dataclass(frozen=True)
@@ -151,98 +150,16 @@ class SpatialAttentionEstimator:
     # ------------------------------------------------------------------ fit
 
     @classmethod
-    def fit(
-        cls,
-        obs: np.ndarray,
-        actions: np.ndarray,
-        config: EstimatorConfig | None = None,
-        seed: int = 0,
-        valid: np.ndarray | None = None,
-        progress: Callable[[int, float], None] | None = None,
-        state_dir: str | Path | None = None,
-        save_every: int = 500,
-        normalizer: MinMaxNormalizer | None = None,
-    ) -> SpatialAttentionEstimator:
-        """Train on pairs ``obs`` ``(N, D_o)``, ``actions`` ``(N, D_a)`` (raw units).
+    def from_training(cls, net: ScoreNet, normalizer: MinMaxNormalizer, config: EstimatorConfig, report: FitReport,
+                      obs_valid: np.ndarray, actions_valid: np.ndarray, seed: int = 0) -> SpatialAttentionEstimator:
+        """The estimator of a trained score net (``sahorizon.training.scores.fit_estimator``).
 
-        ``valid`` ``(N,)`` bool marks the held-out rows used to choose ``label_sigma`` (pass the
-        rows of held-out *episodes*; by default a random ``valid_fraction`` of rows). The final
-        estimator keeps the EMA weights. ``progress(step, loss)`` is called every 50 steps.
-        With ``state_dir``, the training state is saved there every ``save_every`` steps and a
-        later call with the same arguments resumes from the last save exactly. ``normalizer``
-        (fitted elsewhere, with ``obs`` and ``action`` parts) replaces the one fitted on the
-        training rows, so that several fits share one normalised space (cross-fitting).
+        Fills ``report`` with the held-out DSM loss per σ of ``config.sigma_grid`` on the held-out
+        pairs ``obs_valid`` ``(M, D_o)``, ``actions_valid`` ``(M, D_a)`` (raw units) and the
+        ``label_sigma`` chosen from it.
         """
-        config = config or EstimatorConfig()
-        obs, actions = _check_pairs(obs, actions)
-        n = len(obs)
-        rng = np.random.default_rng(seed)
-        if valid is None:
-            valid = np.zeros(n, dtype=bool)
-            valid[rng.permutation(n)[: max(1, int(round(config.valid_fraction * n)))]] = True
-        valid = np.asarray(valid, dtype=bool)
-        if valid.shape != (n,) or valid.all() or not valid.any():
-            raise ValueError(f"valid must be a (N={n},) bool mask with both training and held-out rows")
-
-        if normalizer is None:
-            normalizer = MinMaxNormalizer.fit(
-                {"obs": obs[~valid], "action": actions[~valid]},
-                min_range={"obs": np.asarray(config.obs_min_range), "action": np.asarray(config.action_min_range)},
-            )
-        elif normalizer.dims != {"obs": obs.shape[1], "action": actions.shape[1]}:
-            raise ValueError(f"normalizer widths {normalizer.dims} do not fit obs {obs.shape[1]} / actions {actions.shape[1]}")
-        x = normalizer.normalize("obs", torch.from_numpy(obs).float())  # (N, D_o)
-        c = normalizer.normalize("action", torch.from_numpy(actions).float())  # (N, D_a)
-        x_train, c_train = x[torch.from_numpy(~valid)], c[torch.from_numpy(~valid)]
-
-        torch.manual_seed(seed)
-        gen = torch.Generator().manual_seed(seed)
-        net_cfg = ScoreNetConfig(obs_dim=obs.shape[1], cond_dim=actions.shape[1], hidden=config.hidden,
-                                 depth=config.depth, sigma_min=config.sigma_min, sigma_max=config.sigma_max,
-                                 sigma_data=float(x_train.std().clamp(min=0.05)))
-        net = ScoreNet(net_cfg)
-        ema = ScoreNet(net_cfg).requires_grad_(False)
-        ema.load_state_dict(net.state_dict())
-        opt = torch.optim.AdamW(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
-        start, loss_value = 0, float("nan")
-        if state_dir is not None and (Path(state_dir) / STATE_JSON).exists():
-            info = load_train_state(Path(state_dir), net, ema, opt, gen)
-            if info.get("config") != config.to_dict() or info.get("seed") != seed or info.get("rows") != n:
-                raise ValueError(f"{state_dir}: saved training state is of another fit (config, seed or data differ)")
-            start, loss_value = int(info["step"]), float(info["loss"])
-
-        def save(step: int) -> None:
-            if state_dir is not None:
-                save_train_state(Path(state_dir), net, ema, opt, gen,
-                                 {"step": step, "loss": loss_value, "config": config.to_dict(), "seed": seed, "rows": n})
-
-        with _threads(config.threads):
-            for step in range(start, config.steps):
-                for group in opt.param_groups:
-                    group["lr"] = warmup_cosine(step, config.lr, config.warmup_steps, config.steps)
-                idx = torch.randint(0, len(x_train), (config.batch_size,), generator=gen)
-                sigma = net.sample_sigma(config.batch_size, gen)
-                noise = torch.randn(config.batch_size, net_cfg.obs_dim, generator=gen)
-                use_cond = torch.rand(config.batch_size, generator=gen) >= config.null_prob
-                loss = net.dsm_loss(x_train[idx], sigma, noise, c_train[idx], use_cond)
-                opt.zero_grad(set_to_none=True)
-                loss.backward()
-                opt.step()
-                with torch.no_grad():
-                    d = min(config.ema_decay, (1 + step) / (10 + step))
-                    for pe, p in zip(ema.parameters(), net.parameters()):
-                        pe.mul_(d).add_(p, alpha=1 - d)
-                loss_value = float(loss.detach())
-                if progress is not None and (step % 50 == 0 or step == config.steps - 1):
-                    progress(step, loss_value)
-                if (step + 1) % save_every == 0:
-                    save(step + 1)
-        save(config.steps)
-
-        report = FitReport(train_rows=int((~valid).sum()), valid_rows=int(valid.sum()), final_loss=loss_value)
-        est = cls(ema, normalizer, config, report)
-        x_valid, c_valid = x[torch.from_numpy(valid)], c[torch.from_numpy(valid)]
-        report.heldout = est._heldout_rows(x_valid, c_valid, config.sigma_grid, seed)
+        est = cls(net, normalizer, config, report)
+        report.heldout = est.heldout(obs_valid, actions_valid, seed=seed)
         report.label_sigma, report.chosen_by = _choose_sigma(report.heldout, config)
         return est
 
@@ -264,12 +181,12 @@ class SpatialAttentionEstimator:
         """``∇_o log π(a|o) = s(o|a) − s(o)`` ``(N, D_o)`` at noise level ``sigma`` (default ``label_sigma``)."""
         if space not in ("raw", "normalized"):
             raise ValueError(f"space must be 'raw' or 'normalized', got {space!r}")
-        obs, actions = _check_pairs(obs, actions, self.obs_dim, self.action_dim)
+        obs, actions = check_pairs(obs, actions, self.obs_dim, self.action_dim)
         sigma = self.label_sigma if sigma is None else float(sigma)
         x = self.normalizer.normalize("obs", torch.from_numpy(obs).float())
         c = self.normalizer.normalize("action", torch.from_numpy(actions).float())
         out = []
-        with torch.no_grad(), _threads(self.config.threads):
+        with torch.no_grad(), torch_threads(self.config.threads):
             for i in range(0, len(x), batch_size):
                 xb, cb = x[i:i + batch_size], c[i:i + batch_size]
                 s = torch.full((len(xb),), sigma)
@@ -283,7 +200,7 @@ class SpatialAttentionEstimator:
     def heldout(self, obs: np.ndarray, actions: np.ndarray, sigmas: Sequence[float] | None = None,
                 seed: int = 0) -> list[HeldoutRow]:
         """Weighted DSM loss of conditional vs unconditional on the pairs given, per σ."""
-        obs, actions = _check_pairs(obs, actions, self.obs_dim, self.action_dim)
+        obs, actions = check_pairs(obs, actions, self.obs_dim, self.action_dim)
         x = self.normalizer.normalize("obs", torch.from_numpy(obs).float())
         c = self.normalizer.normalize("action", torch.from_numpy(actions).float())
         return self._heldout_rows(x, c, tuple(sigmas or self.config.sigma_grid), seed)
@@ -292,7 +209,7 @@ class SpatialAttentionEstimator:
         gen = torch.Generator().manual_seed(seed + 1)
         k = self.config.heldout_noise_draws
         rows = []
-        with torch.no_grad(), _threads(self.config.threads):
+        with torch.no_grad(), torch_threads(self.config.threads):
             for sigma in sigmas:
                 s = torch.full((len(x),), float(sigma))
                 cond = torch.zeros(len(x), dtype=torch.float64)
@@ -347,8 +264,8 @@ def _choose_sigma(rows: list[HeldoutRow], config: EstimatorConfig) -> tuple[floa
     return best.sigma, "fallback: largest gain (no σ helped)"
 
 
-def _check_pairs(obs: np.ndarray, actions: np.ndarray, obs_dim: int | None = None,
-                 action_dim: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+def check_pairs(obs: np.ndarray, actions: np.ndarray, obs_dim: int | None = None,
+                action_dim: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     obs, actions = np.asarray(obs, dtype=np.float64), np.asarray(actions, dtype=np.float64)
     if obs.ndim != 2 or actions.ndim != 2 or len(obs) != len(actions):
         raise ValueError(f"obs and actions must be (N, D_o) and (N, D_a) with the same N, got {obs.shape} and {actions.shape}")
@@ -361,7 +278,7 @@ def _check_pairs(obs: np.ndarray, actions: np.ndarray, obs_dim: int | None = Non
     return obs, actions
 
 
-class _threads:
+class torch_threads:
     """Run a block with ``torch.set_num_threads(n)``, restoring the previous count."""
 
     def __init__(self, n: int) -> None:

@@ -1,1 +1,1 @@
-"""Training loops: the base policy now; score networks and the SA forecaster in later issues."""
+"""Training: one loop (``loop.py``) for the base policy, the score model and the SA forecaster."""

@@ -29,7 +29,10 @@ from sahorizon.attention.labels import default_label_path, expert_label_path, re
 from sahorizon.data.hdf5 import DemoFile, Episode
 from sahorizon.data.normalizer import MinMaxNormalizer
 from sahorizon.data.rotation import actions_to_rot6d
-from sahorizon.training.state import STATE_JSON, load_train_state, save_train_state
+from sahorizon.tasks import get_task
+from sahorizon.timeline import chunk_index_matrix
+from sahorizon.training.loop import LoopConfig, TrainLoop
+from sahorizon.training.state import STATE_JSON
 
 
 @dataclass(frozen=True)
@@ -73,7 +76,7 @@ def make_windows(episodes: list[Episode], labels: list[np.ndarray], features: Fe
     for ep, lab in zip(episodes, labels):
         if len(lab) != ep.length:
             raise ValueError(f"labels have {len(lab)} steps for a demo of {ep.length}")
-        idx = np.clip(np.arange(ep.length)[:, None] + np.arange(horizon)[None], 0, ep.length - 1)  # (T, T_H)
+        idx = chunk_index_matrix(ep.length, horizon)  # (T, T_H)
         xs.append(features.episode(ep.obs))
         acts.append(actions_to_rot6d(ep.actions)[idx])
         ys.append(lab[idx])
@@ -87,10 +90,16 @@ def forecast_spearman(model: Forecaster, w: Windows) -> float:
     return float(spearmanr(pred.ravel(), w.labels.ravel()).statistic)
 
 
+def loop_config(cfg: ForecasterTrainConfig) -> LoopConfig:
+    """AdamW, the forecaster's own schedule (``"forecaster-legacy"``, kept so that its numbers do not
+    change), no weight average; validation (and a state save) every ``eval_every`` steps and at the end."""
+    return LoopConfig(steps=cfg.steps, lr=cfg.lr, weight_decay=cfg.weight_decay, warmup_steps=cfg.warmup_steps,
+                      schedule="forecaster-legacy", ema="none", save_every=cfg.eval_every,
+                      eval_every=cfg.eval_every, eval_last=True)
+
+
 def train_forecaster(cfg: ForecasterTrainConfig, resume: bool = False,
                      progress: Callable[[int, float], None] | None = None) -> tuple[Forecaster, dict[str, float]]:
-    from sahorizon.training.policy import PRESETS  # task presets hold the policy's T_H
-
     out = Path(cfg.out)
     state = out / "state"
     if state.exists() and not resume:
@@ -107,7 +116,7 @@ def train_forecaster(cfg: ForecasterTrainConfig, resume: bool = False,
         train_eps = [f.load(n) for n in train_names]
         valid_eps = [f.load(n) for n in valid_names]
     labels = read_labels(label_path, train_names + valid_names)
-    horizon = cfg.pred_horizon or (PRESETS[task].pred_horizon if task in PRESETS else 16)
+    horizon = cfg.pred_horizon or (get_task(task).preset.pred_horizon if task is not None else 16)
     features = FeatureMap.fit({k: np.concatenate([e.obs[k] for e in train_eps]) for k in feat_cfg.keys}, feat_cfg, task)
     train = make_windows(train_eps, [labels[n] for n in train_names], features, horizon)
     valid = make_windows(valid_eps, [labels[n] for n in valid_names], features, horizon)
@@ -121,7 +130,6 @@ def train_forecaster(cfg: ForecasterTrainConfig, resume: bool = False,
     torch.manual_seed(cfg.seed)
     model = Forecaster(ForecasterConfig(features.dim, horizon, 10, cfg.d_model, cfg.n_layers, cfg.n_heads),
                        features, normalizer, stats)
-    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     gen = torch.Generator().manual_seed(cfg.seed)
 
     xt, at = model.inputs(train.x, train.actions)
@@ -129,41 +137,37 @@ def train_forecaster(cfg: ForecasterTrainConfig, resume: bool = False,
     xv, av = model.inputs(valid.x, valid.actions)
     yv = model.encode_targets(torch.as_tensor(valid.labels, dtype=torch.float32))
 
+    def loss(step: int, generator: torch.Generator) -> torch.Tensor:
+        idx = torch.randint(0, len(xt), (cfg.batch_size,), generator=generator)
+        return torch.mean((model(xt[idx], at[idx]) - yt[idx]) ** 2)
+
     out.mkdir(parents=True, exist_ok=True)
-    start, best = 0, {"valid_loss": math.inf}
+    loop = TrainLoop(loop_config(cfg), model, loss, gen, state_dir=state, log=out / "log.jsonl")
+    best: dict[str, Any] = {"valid_loss": math.inf}
     if resume and (state / STATE_JSON).exists():
-        info = load_train_state(state, model, model, opt, gen)
+        info = loop.resume()
         if info["config"] != cfg.to_dict():
             raise ValueError(f"{state}: saved state is of another configuration; use a new --out")
-        start, best = int(info["step"]), info["best"]
+        best = info["best"]
+
+    def validate(step: int, train_loss: float, averaged: torch.nn.Module) -> dict[str, Any]:
+        model.eval()
+        with torch.no_grad():
+            valid_loss = float(torch.mean((model(xv, av) - yv) ** 2))
+        row = {"step": step, "train_loss": train_loss, "valid_loss": valid_loss}
+        if valid_loss < best["valid_loss"]:  # keep the checkpoint with the lowest held-out loss
+            row["valid_spearman"] = forecast_spearman(model, valid)
+            best.clear()
+            best.update(row)
+            model.save(out)
+        return row
+
+    def every_25(step: int, total: int, value: float) -> None:
+        if progress is not None and (step - 1) % 25 == 0:
+            progress(step - 1, value)
+
     torch.set_num_threads(cfg.threads)
-    log = (out / "log.jsonl").open("a")
-    for step in range(start, cfg.steps):
-        lr = cfg.lr * min(1.0, (step + 1) / max(1, cfg.warmup_steps))
-        lr *= 0.5 * (1 + math.cos(math.pi * min(1.0, step / cfg.steps)))
-        for group in opt.param_groups:
-            group["lr"] = lr
-        idx = torch.randint(0, len(xt), (cfg.batch_size,), generator=gen)
-        model.train()
-        loss = torch.mean((model(xt[idx], at[idx]) - yt[idx]) ** 2)
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        opt.step()
-        if progress is not None and step % 25 == 0:
-            progress(step, float(loss.detach()))
-        if (step + 1) % cfg.eval_every == 0 or step + 1 == cfg.steps:
-            model.eval()
-            with torch.no_grad():
-                valid_loss = float(torch.mean((model(xv, av) - yv) ** 2))
-            row = {"step": step + 1, "train_loss": float(loss.detach()), "valid_loss": valid_loss}
-            if valid_loss < best["valid_loss"]:
-                row["valid_spearman"] = forecast_spearman(model, valid)
-                best = {**row}
-                model.save(out)
-            log.write(json.dumps(row) + "\n")
-            log.flush()
-            save_train_state(state, model, model, opt, gen, {"step": step + 1, "best": best, "config": cfg.to_dict()})
-    log.close()
+    loop.run(every_25, evaluate=validate, state_info=lambda: {"best": best, "config": cfg.to_dict()})
     summary = {"valid_spearman": best.get("valid_spearman", float("nan")), "valid_loss": best["valid_loss"],
                "best_step": best.get("step", 0), "train_windows": len(train.x), "valid_windows": len(valid.x),
                "pred_horizon": horizon}

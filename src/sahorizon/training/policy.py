@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import json
 import shutil
-import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
@@ -29,29 +28,12 @@ import torch
 
 from sahorizon.data.dataset import SequenceDataset, fit_normalizer
 from sahorizon.data.hdf5 import DemoFile
-from sahorizon.envs.tasks import LOW_DIM_KEYS
 from sahorizon.evaluation.evaluate import SELECTION_SEED_START, EvalConfig, evaluate
 from sahorizon.policies import DiffusionPolicy, save_policy
 from sahorizon.policies.diffusion import DiffusionPolicyConfig
 from sahorizon.policies.unet import UNetConfig
-from sahorizon.training.ema import EMA
-from sahorizon.training.schedule import warmup_cosine
-from sahorizon.training.state import load_train_state, save_train_state
-
-
-@dataclass(frozen=True)
-class TaskPreset:
-    pred_horizon: int  # T_H
-    exec_horizon: int  # fixed T_a used for selection rollouts (the paper's T_avg)
-    steps: int
-
-
-PRESETS: dict[str, TaskPreset] = {
-    "lift": TaskPreset(32, 16, 3000),
-    "can": TaskPreset(32, 16, 6000),
-    "square": TaskPreset(64, 32, 10000),
-    "tool_hang": TaskPreset(64, 32, 10000),
-}
+from sahorizon.tasks import LOW_DIM_KEYS, get_task
+from sahorizon.training.loop import LoopConfig, TrainLoop
 
 
 @dataclass(frozen=True)
@@ -108,9 +90,11 @@ class TrainConfig:
         return cls(**d)
 
 
-def lr_at(step: int, cfg: TrainConfig, total: int) -> float:
-    """Linear warm-up then cosine decay to 0 (stateless, so a resume needs no scheduler state)."""
-    return warmup_cosine(step, cfg.lr, cfg.warmup_steps, total)
+def loop_config(cfg: TrainConfig, total: int) -> LoopConfig:
+    """AdamW with DP's betas, warm-up + cosine schedule and DP's warm-up EMA (training/loop.py)."""
+    return LoopConfig(steps=total, lr=cfg.lr, weight_decay=cfg.weight_decay, betas=(0.95, 0.999),
+                      warmup_steps=cfg.warmup_steps, schedule="warmup-cosine", ema="dp-warmup",
+                      save_every=cfg.save_every, log_every=cfg.log_every, eval_every=cfg.eval_every)
 
 
 @dataclass
@@ -154,7 +138,7 @@ def train_policy(cfg: TrainConfig, resume: bool = False,
         task = demos.task
         if task is None:
             raise ValueError(f"{cfg.data}: env_name {demos.env_name!r} is not one of our tasks")
-    preset = PRESETS[task]
+    preset = get_task(task).preset  # T_H, selection T_a and steps live in the task table
     pred_horizon = cfg.pred_horizon or preset.pred_horizon
     total = cfg.steps or preset.steps
     dataset = SequenceDataset(cfg.data, task=task, obs_keys=cfg.obs_keys, obs_horizon=cfg.obs_horizon,
@@ -165,25 +149,23 @@ def train_policy(cfg: TrainConfig, resume: bool = False,
         pred_horizon=pred_horizon, unet=UNetConfig(down_dims=tuple(cfg.down_dims)), sampler=cfg.sampler)
     torch.manual_seed(cfg.seed)  # weight init
     model = DiffusionPolicy(policy_cfg, normalizer)
-    ema = EMA(model)
-    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay, betas=(0.95, 0.999))
     gen = torch.Generator().manual_seed(cfg.seed)
 
+    def loss(step: int, generator: torch.Generator) -> torch.Tensor:
+        idx = torch.randint(len(dataset), (cfg.batch_size,), generator=generator)
+        return model.compute_loss(dataset.batch(idx), generator=generator)
+
     out.mkdir(parents=True, exist_ok=True)
-    step, history, best = 0, [], []
+    loop = TrainLoop(loop_config(cfg, total), model, loss, gen, state_dir=out / "state", log=out / "log.jsonl")
+    best: list[dict[str, Any]] = []
     if resume:
-        info = load_train_state(out / "state", model, ema.model, opt, gen)
-        step, best = info["step"], info["best"]
+        best = loop.resume()["best"]
     else:
         cfg_path.write_text(json.dumps(cfg.to_dict(), indent=1))
-    log = (out / "log.jsonl").open("a")
 
-    def save_state() -> None:
-        save_train_state(out / "state", model, ema.model, opt, gen, {"step": step, "best": best, "task": task})
-
-    def select(at: int) -> None:
+    def select(at: int, train_loss: float, averaged: torch.nn.Module) -> dict[str, Any]:
         ckpt = out / "checkpoints" / f"step_{at:06d}"
-        save_policy(ema.model, ckpt)
+        save_policy(averaged, ckpt)
         ecfg = EvalConfig(ckpt, task, cfg.exec_horizon or preset.exec_horizon, episodes=cfg.eval_episodes,
                           seed_start=SELECTION_SEED_START, workers=cfg.eval_workers, threads=1)
         summary, _ = evaluate(ecfg, out / "evals" / f"step_{at:06d}.jsonl")
@@ -193,45 +175,10 @@ def train_policy(cfg: TrainConfig, resume: bool = False,
             shutil.rmtree(out / "checkpoints" / f"step_{dropped['step']:06d}", ignore_errors=True)
         del best[cfg.keep_best:]
         _copy_checkpoint(out / "checkpoints" / f"step_{best[0]['step']:06d}", out / "best")
-        log.write(json.dumps({"step": at, "selection_success": summary.success_rate,
-                              "episodes": summary.episodes}) + "\n")
-        log.flush()
+        return {"step": at, "selection_success": summary.success_rate, "episodes": summary.episodes}
 
-    start_time, last_loss, window_start = time.perf_counter(), float("nan"), time.perf_counter()
-    model.train()
-    try:
-        while step < total:
-            for group in opt.param_groups:
-                group["lr"] = lr_at(step, cfg, total)
-            idx = torch.randint(len(dataset), (cfg.batch_size,), generator=gen)
-            loss = model.compute_loss(dataset.batch(idx), generator=gen)
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
-            step += 1
-            ema.update(model, step)
-            last_loss = float(loss.detach())
-            history.append(last_loss)
-            if progress:
-                progress(step, total, last_loss)
-            if step % cfg.log_every == 0:
-                now = time.perf_counter()
-                recent = history[-cfg.log_every:]
-                log.write(json.dumps({"step": step, "loss": sum(recent) / len(recent), "lr": lr_at(step - 1, cfg, total),
-                                      "steps_per_s": cfg.log_every / (now - window_start)}) + "\n")
-                log.flush()
-                window_start = now
-            if cfg.eval_every and step % cfg.eval_every == 0:
-                select(step)
-                model.train()
-            if step % cfg.save_every == 0 or step == total:
-                save_state()
-    except KeyboardInterrupt:
-        save_state()
-        log.close()
-        raise
-    log.close()
-    save_policy(ema.model, out / "final")
+    result = loop.run(progress, evaluate=select, state_info=lambda: {"best": best, "task": task})
+    save_policy(loop.averaged, out / "final")
     if not best:
         _copy_checkpoint(out / "final", out / "best")
-    return TrainResult(out, step, last_loss, time.perf_counter() - start_time, best)
+    return TrainResult(out, result.steps, result.final_loss, result.seconds, best)

@@ -1,5 +1,10 @@
 """Train the Spatial Attention score model on demonstrations (``sahorizon train scores``).
 
+:func:`fit_estimator` trains one score model on ``(obs, action)`` pairs with the one training
+loop (:mod:`sahorizon.training.loop`) and returns a
+:class:`~sahorizon.attention.estimator.SpatialAttentionEstimator`; :func:`train_scores` builds
+the pairs from demonstration files and writes the run folder.
+
 Rows: every step of every demo, ``x_t = (o_{t-1}, o_t)`` features and the action window at
 ``t`` (:mod:`sahorizon.attention.labels`). Held out: the file's ``mask/valid`` demos (whole
 episodes, so the label noise level is chosen on trajectories the model never saw); the feature
@@ -22,20 +27,108 @@ folds are in the same units. ``crossfit.json`` maps each demo to its fold.
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-import json
-from dataclasses import replace
-
 import numpy as np
+import torch
 
-from sahorizon.attention.estimator import EstimatorConfig, SpatialAttentionEstimator
+from sahorizon.attention.estimator import (
+    EstimatorConfig,
+    FitReport,
+    SpatialAttentionEstimator,
+    check_pairs,
+    torch_threads,
+)
 from sahorizon.attention.features import FeatureConfig, FeatureMap
 from sahorizon.attention.labels import CROSSFIT_FILE, CrossFitScores, ScoreModel, episode_pairs
+from sahorizon.attention.score import ScoreNet, ScoreNetConfig
 from sahorizon.data.hdf5 import DemoFile, Episode
 from sahorizon.data.normalizer import MinMaxNormalizer
+from sahorizon.training.loop import LoopConfig, TrainLoop
+from sahorizon.training.state import STATE_JSON
+
+
+def fit_estimator(
+    obs: np.ndarray,
+    actions: np.ndarray,
+    config: EstimatorConfig | None = None,
+    seed: int = 0,
+    valid: np.ndarray | None = None,
+    progress: Callable[[int, float], None] | None = None,
+    state_dir: str | Path | None = None,
+    save_every: int = 500,
+    normalizer: MinMaxNormalizer | None = None,
+) -> SpatialAttentionEstimator:
+    """Train a score model on pairs ``obs`` ``(N, D_o)``, ``actions`` ``(N, D_a)`` (raw units).
+
+    ``valid`` ``(N,)`` bool marks the held-out rows used to choose ``label_sigma`` (pass the
+    rows of held-out *episodes*; by default a random ``valid_fraction`` of rows). The final
+    estimator keeps the EMA weights (the loop's ``ema="score"``, the score model's own average,
+    and ``schedule="warmup-cosine"``: the numbers of the former ``SpatialAttentionEstimator.fit``).
+    ``progress(step, loss)`` is called every 50 steps (0-based ``step``) and after the last.
+    With ``state_dir``, the training state is saved there every ``save_every`` steps (and on
+    Ctrl-C) and a later call with the same arguments resumes from it exactly. ``normalizer``
+    (fitted elsewhere, with ``obs`` and ``action`` parts) replaces the one fitted on the
+    training rows, so that several fits share one normalised space (cross-fitting).
+    """
+    config = config or EstimatorConfig()
+    obs, actions = check_pairs(obs, actions)
+    n = len(obs)
+    rng = np.random.default_rng(seed)
+    if valid is None:
+        valid = np.zeros(n, dtype=bool)
+        valid[rng.permutation(n)[: max(1, int(round(config.valid_fraction * n)))]] = True
+    valid = np.asarray(valid, dtype=bool)
+    if valid.shape != (n,) or valid.all() or not valid.any():
+        raise ValueError(f"valid must be a (N={n},) bool mask with both training and held-out rows")
+
+    if normalizer is None:
+        normalizer = MinMaxNormalizer.fit(
+            {"obs": obs[~valid], "action": actions[~valid]},
+            min_range={"obs": np.asarray(config.obs_min_range), "action": np.asarray(config.action_min_range)},
+        )
+    elif normalizer.dims != {"obs": obs.shape[1], "action": actions.shape[1]}:
+        raise ValueError(f"normalizer widths {normalizer.dims} do not fit obs {obs.shape[1]} / actions {actions.shape[1]}")
+    train = torch.from_numpy(~valid)
+    x_train = normalizer.normalize("obs", torch.from_numpy(obs).float())[train]  # (N_train, D_o)
+    c_train = normalizer.normalize("action", torch.from_numpy(actions).float())[train]  # (N_train, D_a)
+
+    torch.manual_seed(seed)
+    gen = torch.Generator().manual_seed(seed)
+    net_cfg = ScoreNetConfig(obs_dim=obs.shape[1], cond_dim=actions.shape[1], hidden=config.hidden,
+                             depth=config.depth, sigma_min=config.sigma_min, sigma_max=config.sigma_max,
+                             sigma_data=float(x_train.std().clamp(min=0.05)))
+    net = ScoreNet(net_cfg)
+
+    def loss(step: int, generator: torch.Generator) -> torch.Tensor:
+        idx = torch.randint(0, len(x_train), (config.batch_size,), generator=generator)
+        sigma = net.sample_sigma(config.batch_size, generator)
+        noise = torch.randn(config.batch_size, net_cfg.obs_dim, generator=generator)
+        use_cond = torch.rand(config.batch_size, generator=generator) >= config.null_prob
+        return net.dsm_loss(x_train[idx], sigma, noise, c_train[idx], use_cond)
+
+    loop_cfg = LoopConfig(steps=config.steps, lr=config.lr, weight_decay=config.weight_decay,
+                          warmup_steps=config.warmup_steps, schedule="warmup-cosine", ema="score",
+                          ema_decay=config.ema_decay, save_every=save_every)
+    loop = TrainLoop(loop_cfg, net, loss, gen, state_dir=state_dir)
+    identity = {"config": config.to_dict(), "seed": seed, "rows": n}
+    if state_dir is not None and (Path(state_dir) / STATE_JSON).exists():
+        info = loop.resume()
+        if any(info.get(k) != v for k, v in identity.items()):
+            raise ValueError(f"{state_dir}: saved training state is of another fit (config, seed or data differ)")
+
+    def every_50(step: int, total: int, value: float) -> None:
+        if progress is not None and ((step - 1) % 50 == 0 or step == total):
+            progress(step - 1, value)
+
+    with torch_threads(config.threads):
+        loop.run(every_50, state_info=lambda: identity)
+    report = FitReport(train_rows=int((~valid).sum()), valid_rows=int(valid.sum()), final_loss=loop.last_loss)
+    return SpatialAttentionEstimator.from_training(loop.averaged, normalizer, config, report,
+                                                   obs[valid], actions[valid], seed)
 
 
 @dataclass(frozen=True)
@@ -98,8 +191,7 @@ def train_scores(cfg: ScoreTrainConfig, resume: bool = False,
     held = np.concatenate([np.full(len(p[0]), i >= len(train)) for i, p in enumerate(pairs)])
     est_cfg = _with_floors(cfg.estimator, features)
     out.mkdir(parents=True, exist_ok=True)
-    estimator = SpatialAttentionEstimator.fit(x, c, config=est_cfg, seed=cfg.seed, valid=held,
-                                              progress=progress, state_dir=state)
+    estimator = fit_estimator(x, c, config=est_cfg, seed=cfg.seed, valid=held, progress=progress, state_dir=state)
     info = {"data": str(cfg.data), "extra_data": list(cfg.extra_data), "task": task,
             "train_demos": len(train), "heldout_demos": len(valid), "seed": cfg.seed}
     model = ScoreModel(estimator, features, cfg.window, info)
@@ -143,9 +235,8 @@ def _train_crossfit(cfg: ScoreTrainConfig, resume: bool,
             fold_dir.mkdir(parents=True, exist_ok=True)
             offset = k * fold_cfg.steps
             step_progress = None if progress is None else (lambda step, loss, o=offset: progress(o + step, loss))
-            estimator = SpatialAttentionEstimator.fit(x, c, config=fold_cfg, seed=cfg.seed + k, valid=owner == k,
-                                                      progress=step_progress, state_dir=fold_dir / "state",
-                                                      normalizer=normalizer)
+            estimator = fit_estimator(x, c, config=fold_cfg, seed=cfg.seed + k, valid=owner == k,
+                                      progress=step_progress, state_dir=fold_dir / "state", normalizer=normalizer)
             info = {"data": str(cfg.data), "extra_data": list(cfg.extra_data), "task": task, "fold": k,
                     "folds": cfg.folds, "train_demos": len(everything) - int(sum(v == k for v in fold_of.values())),
                     "heldout_demos": int(sum(v == k for v in fold_of.values())), "seed": cfg.seed + k}
