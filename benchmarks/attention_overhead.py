@@ -39,7 +39,7 @@ def main() -> None:
     from sahorizon.attention.features import FeatureMap
     from sahorizon.attention.forecaster import Forecaster, ForecasterConfig
     from sahorizon.data.normalizer import MinMaxNormalizer
-    from sahorizon.horizon import SAHorizon
+    from sahorizon.rules import SAHorizon
     from sahorizon.policies import DiffusionPolicy
     from sahorizon.policies.diffusion import DiffusionPolicyConfig
 

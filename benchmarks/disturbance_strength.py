@@ -18,6 +18,7 @@ from sahorizon.envs.disturbance import DisturbanceConfig
 from sahorizon.evaluation.calibrate import CALIBRATION_SEED_START
 from sahorizon.evaluation.evaluate import wilson_interval
 from sahorizon.evaluation.jobs import EpisodeSpec, run_specs
+from sahorizon.rules import FixedSpec
 
 
 def main() -> None:
@@ -43,11 +44,11 @@ def main() -> None:
     for t_a in args.exec_horizon:
         for dist in settings:
             start = time.perf_counter()
-            base = EpisodeSpec(args.task, args.checkpoint, "fixed", exec_horizon=t_a, disturbance=dist)
+            base = EpisodeSpec(args.task, args.checkpoint, FixedSpec(t_a), disturbance=dist)
             rows = list(run_specs([base.with_seed(s) for s in seeds], args.workers))
-            wins = sum(r["success"] for r in rows)
+            wins = sum(r.success for r in rows)
             lo, hi = wilson_interval(wins, len(rows))
-            moved = np.mean([r["meta"].get("disturbance", {}).get("moved_steps", 0) for r in rows])
+            moved = np.mean([r.meta.get("disturbance", {}).get("moved_steps", 0) for r in rows])
             value = {"moving": dist.speed, "jumping": dist.magnitude}.get(dist.kind, "")
             print(f"{dist.kind + ' ' + str(value):<22} {t_a:>4} {wins / len(rows):>8.2f} {f'[{lo:.2f}, {hi:.2f}]':>13} "
                   f"{moved:>11.1f} {time.perf_counter() - start:>6.0f}", flush=True)

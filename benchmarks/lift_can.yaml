@@ -3,7 +3,7 @@
 # Checkpoints: the best of each training seed (`sahorizon train policy ... --seed S --eval-every ...`).
 # Forecasters: trained on the estimator's labels (the paper's SA, variant (a)).
 name: lift_can_state_ddim
-out: runs/bench/lift_can
+out: results/lift_can
 target_avg_horizon: 16
 episodes: 50
 seed_start: 100000          # test seeds; calibration uses 300000+ (disjoint)

@@ -3,7 +3,7 @@
 # Checkpoints: the best of each training seed (`sahorizon train policy ... --seed S --eval-every ...`).
 # Variant (d): forecasters trained on the scripted experts' ground-truth SA (an upper bound).
 name: lift_can_state_ddim_expert_sa
-out: runs/bench/lift_can_expert
+out: results/lift_can_expert
 target_avg_horizon: 16
 episodes: 50
 seed_start: 100000          # test seeds; calibration uses 300000+ (disjoint)

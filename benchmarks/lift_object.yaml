@@ -3,7 +3,7 @@
 # Checkpoints: the best of each training seed (`sahorizon train policy ... --seed S --eval-every ...`).
 # Variant (b): forecaster trained on SA for a disturbance that moves the object (attention label --source object).
 name: lift_state_ddim_object_sa
-out: runs/bench/lift_object
+out: results/lift_object
 target_avg_horizon: 16
 episodes: 50
 seed_start: 100000          # test seeds; calibration uses 300000+ (disjoint)

@@ -2,7 +2,7 @@
 # fixed T_a in {4, 8, 16, 24} against SA at T_avg in {8, 16, 24}; 20 test episodes per point.
 #   .venv/bin/sahorizon benchmark --config benchmarks/lift_pareto.yaml
 name: lift_pareto
-out: runs/bench/lift_pareto
+out: results/lift_pareto
 target_avg_horizon: 16
 episodes: 20
 seed_start: 100000

@@ -4,13 +4,14 @@
 # (steps executed blind after the disturbance first shows) falls where the episode's course puts it,
 # not where a rule chooses.
 #   .venv/bin/sahorizon benchmark --config benchmarks/lift_reaction.yaml
-#   .venv/bin/python benchmarks/reaction_delay.py runs/bench/lift_reaction --rule fixed --horizon 32 --bins 1,9,17,33
+#   .venv/bin/python benchmarks/reaction_delay.py results/lift_reaction --rule fixed --horizon 32 --bins 1,9,17,33
 name: lift_reaction
-out: runs/bench/lift_reaction
+out: results/lift_reaction
 target_avg_horizon: 32      # with rules [fixed]: T_a 32
 episodes: 100
 seed_start: 100000
 rules: [fixed]
+pareto: {exec_horizons: [16]}   # and fixed T_a 16, the horizon of the other tables, on the same seeds
 workers: 1
 threads: 1
 disturbances:

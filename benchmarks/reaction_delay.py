@@ -9,26 +9,24 @@ delay within one fixed-T_a cell set is the closest this data comes to an experim
 premise (short horizons react, long ones are blind). Rows of several rules or T_a mix that with
 the rules' own effects; ``--rule fixed --horizon 16`` keeps the clean comparison.
 
-    .venv/bin/python benchmarks/reaction_delay.py runs/bench/lift_can runs/bench/lift_pareto \
+    .venv/bin/python benchmarks/reaction_delay.py results/lift_reaction [more folders] \
         [--rule fixed] [--horizon 16] [--bins 1,5,9,17,33]
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections import defaultdict
 from pathlib import Path
 
 from sahorizon.evaluation.evaluate import wilson_interval
-from sahorizon.evaluation.jobs import read_jsonl
-from sahorizon.evaluation.report import reaction_delay
+from sahorizon.evaluation.report import load_rows, reaction_delay
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("folders", nargs="+", help="benchmark output folders (each holds results.jsonl)")
+    ap.add_argument("folders", nargs="+", help="benchmark output folders (results/<name>, or a benchmark's out)")
     ap.add_argument("--rule", default="", help="only rows of this rule (fixed, sa, random); default all")
     ap.add_argument("--horizon", type=int, default=None, help="only cells of this T_a / T_avg")
     ap.add_argument("--bins", default="1,5,9,17,33", help="bin edges of the delay in steps (left-closed)")
@@ -40,26 +38,27 @@ def main() -> None:
     never: dict[tuple[str, str], int] = defaultdict(int)
     seen: set[tuple[str, int]] = set()  # the same cell and seed in two folders (shared fixed rows) count once
     for folder in args.folders:
-        path = Path(folder) / "results.jsonl"
-        if not path.is_file():
-            sys.exit(f"{path} does not exist")
-        for row in read_jsonl(path):
-            cell = row["cell"]
-            if cell["disturbance"] == "none" or (args.rule and cell["rule"] != args.rule):
+        try:
+            rows, _ = load_rows(Path(folder))
+        except (FileNotFoundError, ValueError) as err:
+            sys.exit(str(err))
+        for row in rows:
+            cell = row.cell
+            if cell.disturbance == "none" or (args.rule and cell.rule != args.rule):
                 continue
-            if args.horizon is not None and int(cell["horizon"]) != args.horizon:
+            if args.horizon is not None and cell.horizon != args.horizon:
                 continue
-            key = (json.dumps(cell, sort_keys=True), int(row["seed"]))
+            key = row.key()
             if key in seen:
                 continue
             seen.add(key)
             delay = reaction_delay(row)
             if delay is None:
-                never[(cell["task"], cell["disturbance"])] += 1
+                never[(cell.task, cell.disturbance)] += 1
                 continue
             b = next((i for i in range(len(edges) - 1) if edges[i] <= delay < edges[i + 1]), None)
             if b is not None:
-                groups[(cell["task"], cell["disturbance"], b)].append(bool(row["success"]))
+                groups[(cell.task, cell.disturbance, b)].append(bool(row.success))
     print(f"rule: {args.rule or 'all'}; T_a / T_avg: {args.horizon or 'all'}; folders: {', '.join(args.folders)}")
     print("| task | disturbance | delay (steps) | episodes | success | 95 % CI |")
     print("|---|---|---|---|---|---|")

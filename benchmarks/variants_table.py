@@ -4,19 +4,19 @@ Each folder is a `sahorizon benchmark` output; its SA and random rows are labell
 variant name given, its fixed rows are the shared baseline. Differences to fixed (Newcombe 95 %)
 use the fixed rows of the same task and disturbance.
 
-    .venv/bin/python benchmarks/variants_table.py "a=runs/bench/lift_can" "d=runs/bench/lift_can_expert" \
-        "b=runs/bench/lift_object" --checkpoint _s0/
+    .venv/bin/python benchmarks/variants_table.py "a=results/lift_can" "d=results/lift_can_expert" \
+        "b=results/lift_object" --checkpoint _s0/
 """
 
 from __future__ import annotations
 
 import argparse
-import json
+import dataclasses
 import sys
 from pathlib import Path
 
-from sahorizon.evaluation.jobs import read_jsonl
-from sahorizon.evaluation.report import differences, markdown_table, summarize_cells
+from sahorizon.evaluation.report import differences, load_rows, markdown_table, summarize_cells
+from sahorizon.evaluation.results import unique
 
 
 def main() -> None:
@@ -29,22 +29,17 @@ def main() -> None:
     rows = []
     for arg in args.folders:
         name, folder = arg.split("=", 1)
-        path = Path(folder) / "results.jsonl"
-        if not path.is_file():
-            sys.exit(f"{path} does not exist")
-        for row in read_jsonl(path):  # a line an interrupt cut off is skipped
-            if args.checkpoint not in row["cell"]["checkpoint"]:
+        try:
+            found, _ = load_rows(Path(folder))
+        except (FileNotFoundError, ValueError) as err:
+            sys.exit(str(err))
+        for row in found:
+            if args.checkpoint not in row.cell.checkpoint:
                 continue
-            if row["cell"]["rule"] != "fixed":
-                row["cell"] = {**row["cell"], "rule": f"{row['cell']['rule']} [{name}]"}
+            if row.cell.rule != "fixed":
+                row.cell = dataclasses.replace(row.cell, rule=f"{row.cell.rule} [{name}]")
             rows.append(row)
-    seen, unique = set(), []
-    for r in rows:  # a fixed episode present in several folders counts once
-        key = (json.dumps(r["cell"], sort_keys=True), r["seed"])
-        if key not in seen:
-            seen.add(key)
-            unique.append(r)
-    summaries = summarize_cells(unique)
+    summaries = summarize_cells(unique(rows))  # a fixed episode present in several folders counts once
     print(markdown_table(summaries, differences(summaries)))
 
 

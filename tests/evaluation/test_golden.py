@@ -50,3 +50,26 @@ def test_benchmark_outcomes_match_the_golden_run(tmp_path):
     assert got["calibrations"] == expected["calibrations"]
     for e, g in zip(expected["episodes"], got["episodes"], strict=True):
         assert g == e, f"{e['disturbance']}/{e['rule']}/seed {e['seed']}"
+
+
+@pytest.mark.slow
+def test_report_rebuilds_the_table_from_the_rows_alone(tmp_path):
+    """`sahorizon report` on a copy of the rows (no config, no models) prints the benchmark's table."""
+    import shutil
+
+    from typer.testing import CliRunner
+
+    from sahorizon.cli.main import app
+
+    out = run_benchmark(golden_config(tmp_path / "bench"))
+    rows_only = tmp_path / "results" / "golden"
+    rows_only.mkdir(parents=True)
+    for name in ("results.jsonl", "calibration.jsonl"):
+        shutil.copy(out / name, rows_only / name)
+    r = CliRunner().invoke(app, ["report", str(rows_only)])
+    assert r.exit_code == 0, r.output
+    table = (out / "table.md").read_text()
+    assert r.stdout == table.split("\n", 2)[2]  # the same, less the "# Benchmark <name>" heading
+    assert (rows_only / "plots" / "pareto_lift.png").exists() and (rows_only / "table.md").exists()
+    r = CliRunner().invoke(app, ["report", str(tmp_path / "nothing")])
+    assert r.exit_code == 2 and "no results.jsonl rows" in r.output

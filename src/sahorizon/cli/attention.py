@@ -9,6 +9,8 @@ from typing import Annotated
 import typer
 from tqdm import tqdm
 
+from sahorizon.labelling import LABEL_SOURCES, LabelRequest, get_label_source
+
 app = typer.Typer(help="Spatial Attention labels for demonstrations: write, plot, diagnose, replay.",
                   no_args_is_help=True, add_completion=False)
 
@@ -23,38 +25,19 @@ def label(
     policy: Annotated[Path | None, typer.Option(help="Policy checkpoint for --expectation policy.")] = None,
     n_samples: Annotated[int, typer.Option(help="Policy samples per step for --expectation policy.")] = 8,
     seed: Annotated[int, typer.Option(help="Seed of the policy samples.")] = 0,
-    source: Annotated[str, typer.Option(help="'scores': the estimator (the paper's isotropic SA); 'object': the "
-                                        "estimator's SA for a disturbance that moves the object (Σ = J Jᵀ, issue D "
-                                        "variant b; default file <stem>.sa.object.hdf5); 'expert': the scripted "
-                                        "expert's ground truth in the score model's space (lift, can).")] = "scores",
+    source: Annotated[str, typer.Option(help="; ".join(f"'{s.name}': {s.summary}" for s in LABEL_SOURCES.values())
+                                        + ".")] = "scores",
 ) -> None:
     """Write SA for every demo step (in the score model's normalised feature space) to a sidecar file."""
-    from sahorizon.attention.labels import LabelOptions, default_label_path, label_demos
-
-    if source not in ("scores", "expert", "object"):
-        raise typer.BadParameter(f"--source must be 'scores', 'object' or 'expert', got {source!r}")
-    if source == "object":
-        from sahorizon.evaluation.directions import object_labels
-
-        out = out or default_label_path(data).with_suffix(".object.hdf5")
-        _write_with_bar("object-direction SA", lambda progress: object_labels(data, scores, out, progress))
-        return
-    if source == "expert":
-        from sahorizon.experts.truth import expert_labels
-
-        _write_with_bar("replay expert", lambda progress: expert_labels(data, scores, out, norm, progress=progress)[0])
-        return
+    from sahorizon.attention.labels import LabelOptions
 
     try:
+        spec = get_label_source(source)
         options = LabelOptions(norm, expectation, n_samples, seed)
     except ValueError as err:
         raise typer.BadParameter(str(err)) from None
-    chunk_policy = None
-    if policy is not None:
-        from sahorizon.policies import load_policy
-
-        chunk_policy = load_policy(policy)
-    _write_with_bar("label", lambda progress: label_demos(data, scores, out, options, chunk_policy, progress))
+    request = LabelRequest(data, scores, out, options, policy)
+    _write_with_bar(spec.progress_desc, lambda progress: spec.write(request, progress))
 
 
 def _write_with_bar(desc: str, write: Callable[[Callable[[int, int], None]], Path]) -> None:

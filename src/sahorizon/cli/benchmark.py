@@ -7,7 +7,8 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from tqdm import tqdm
+
+from sahorizon.progress import ProgressBars, ProgressEvent
 
 
 def calibrate(
@@ -55,23 +56,18 @@ def calibrate(
     if protocol == "per-episode":
         path = out or checkpoint.resolve().parent / "calibrations" / f"{stem}_per-episode.jsonl"
         log = episode_log(path.parent, path.name)
-        for seed in tqdm(list(cfg.seeds), desc="per-episode calibration", unit="ep"):
-            log.append(calibrate_per_episode(spec.with_seed(seed), [seed], cfg, threads)[0])
+        with ProgressBars() as bars:
+            for i, seed in enumerate(cfg.seeds):
+                log.append(calibrate_per_episode(spec.with_seed(seed), [seed], cfg, threads)[0])
+                bars(ProgressEvent("per-episode calibration", i + 1, cfg.episodes, unit="ep"))
         typer.echo(f"wrote {path} (results labelled protocol: per-episode)")
         return
-    bar = tqdm(desc="bisect C_att", unit="try")
-
-    def progress(c_att: float, mean: float) -> None:
-        bar.update(1)
-        bar.set_postfix(c_att=f"{c_att:.4g}", mean_T_a=f"{mean:.2f}")
-
     try:
-        result = run(spec, cfg, workers, threads, progress)
+        with ProgressBars() as bars:
+            result = run(spec, cfg, workers, threads, bars, "bisect C_att")
     except (FileNotFoundError, KeyError, ValueError) as err:
         typer.echo(f"error: {err}", err=True)
         raise typer.Exit(2) from None
-    finally:
-        bar.close()
     path = out or checkpoint.resolve().parent / "calibrations" / f"{stem}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
     key = CalibrationKey(task, disturbance, str(checkpoint), target_avg_horizon)
@@ -110,25 +106,14 @@ def benchmark(
     except (FileNotFoundError, KeyError, ValueError) as err:
         typer.echo(f"error: {err}", err=True)
         raise typer.Exit(2) from None
-    bars: dict[str, tqdm] = {}
-
-    def progress(stage: str, done: int, total: int) -> None:
-        name = "episodes" if stage.startswith("episodes") else "calibrate"
-        bar = bars.setdefault(name, tqdm(total=total, desc=name, unit="ep" if name == "episodes" else "cell"))
-        bar.set_postfix_str(stage if name == "calibrate" else "", refresh=False)
-        bar.n = done
-        bar.refresh()
-
     try:
-        path = run_benchmark(cfg, progress)
+        with ProgressBars() as bars:
+            path = run_benchmark(cfg, bars)
     except (FileNotFoundError, ValueError) as err:
         typer.echo(f"error: {err}", err=True)
         raise typer.Exit(2) from None
     except KeyboardInterrupt:
         typer.echo("\ninterrupted; finished episodes are kept. Re-run the same command to continue.", err=True)
         raise typer.Exit(130) from None
-    finally:
-        for bar in bars.values():
-            bar.close()
     typer.echo((path / "table.md").read_text())
     typer.echo(f"tables: {path / 'table.md'}, {path / 'table.csv'}; plots: {path / 'plots'}")

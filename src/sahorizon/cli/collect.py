@@ -8,7 +8,7 @@ from typing import Annotated
 import typer
 from tqdm import tqdm
 
-from sahorizon.envs.tasks import TASKS
+from sahorizon.tasks import TASKS
 
 
 def collect(

@@ -6,7 +6,8 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from tqdm import tqdm
+
+from sahorizon.progress import ProgressBars
 
 
 def evaluate(
@@ -33,22 +34,12 @@ def evaluate(
         raise typer.BadParameter(str(err)) from None
     if out is None:
         out = checkpoint.resolve().parent / "evals" / f"{task}_ta{exec_horizon}_{sampler or 'default'}.jsonl"
-    bar = tqdm(total=episodes, desc=f"eval {task}", unit="ep")
-    wins = 0
-
-    def progress(row: dict) -> None:
-        nonlocal wins
-        wins += bool(row["success"])
-        bar.update(1)
-        bar.set_postfix(success=wins, refresh=False)
-
     try:
-        summary, _ = run_eval(cfg, out, progress)
+        with ProgressBars() as bars:
+            summary, _ = run_eval(cfg, out, bars)
     except (FileNotFoundError, ValueError) as err:
-        bar.close()
         typer.echo(f"error: {err}", err=True)
         raise typer.Exit(2) from None
-    bar.close()
     s = summary
     typer.echo(f"results: {out}")
     typer.echo(f"{'episodes':>9} {'success':>8} {'95% CI':>13} {'length':>7} {'samplings':>9} {'T_a':>5} {'ms/chunk':>9} {'p95 ms':>7}")

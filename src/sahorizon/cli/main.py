@@ -8,6 +8,7 @@ from sahorizon.cli import attention as attention_cmd
 from sahorizon.cli import benchmark as benchmark_cmd
 from sahorizon.cli import collect as collect_cmd
 from sahorizon.cli import evaluate as evaluate_cmd
+from sahorizon.cli import report as report_cmd
 from sahorizon.cli import train as train_cmd
 
 app = typer.Typer(
@@ -24,6 +25,7 @@ app.command("eval")(evaluate_cmd.evaluate)
 app.add_typer(attention_cmd.app, name="attention")
 app.command("calibrate")(benchmark_cmd.calibrate)
 app.command("benchmark")(benchmark_cmd.benchmark)
+app.command("report")(report_cmd.report)
 
 if __name__ == "__main__":
     app()

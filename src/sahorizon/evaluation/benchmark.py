@@ -38,8 +38,7 @@ from __future__ import annotations
 
 import json
 import multiprocessing as mp
-from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -49,9 +48,11 @@ from sahorizon.evaluation.evaluate import TEST_SEED_START
 from sahorizon.evaluation.jobs import EpisodeSpec, run_specs
 from sahorizon.evaluation.results import (Calibration, CalibrationKey, CalibrationRow, CellKey, EpisodeRow,
                                           calibration_log, episode_log, unique)
+from sahorizon.progress import Progress, emit
 from sahorizon.rules import RULES, RuleSpec, get_rule
 
 DEFAULT_RULES = ("fixed", "sa", "random")
+CONFIG_FILE = "config.yaml"
 
 
 @dataclass(frozen=True)
@@ -175,6 +176,20 @@ class BenchmarkConfig:
         except (TypeError, ValueError, KeyError) as err:
             raise ValueError(f"{path}: {err}") from None
 
+    def to_dict(self) -> dict[str, Any]:
+        """The YAML mapping ``from_dict`` reads (written as ``config.yaml`` beside the rows)."""
+        cal = asdict(self.calibration)
+        cal.pop("target_avg_horizon")  # the top-level one, per cell
+        return {"out": self.out, "target_avg_horizon": self.target_avg_horizon, "episodes": self.episodes,
+                "seed_start": self.seed_start, "rules": list(self.rules), "rule_options": self.rule_options,
+                "calibration": cal, "protocol": self.protocol, "gamma": self.gamma, "t_min": self.t_min,
+                "pareto": {"exec_horizons": list(self.pareto_exec_horizons),
+                           "target_avg_horizons": list(self.pareto_target_avg_horizons)},
+                "workers": self.workers, "threads": self.threads, "max_steps": self.max_steps,
+                "disturbances": {name: d.to_dict() for name, d in self.disturbances.items()},
+                "tasks": {name: {"checkpoints": list(e.checkpoints), "forecaster": e.forecaster}
+                          for name, e in self.tasks.items()}}
+
     def only(self, tasks: list[str] | None = None, checkpoints: list[str] | None = None) -> BenchmarkConfig:
         """The same sweep restricted to some of its tasks and/or checkpoints (e.g. to add a training seed
         without touching the others); every name must be in the config."""
@@ -229,9 +244,6 @@ def _base_spec(cfg: BenchmarkConfig, cell: CellKey, rule: str | None = None) -> 
                        disturbance=cfg.disturbances[cell.disturbance], max_steps=cfg.max_steps)
 
 
-Progress = Callable[[str, int, int], None]
-
-
 def run_calibrations(cfg: BenchmarkConfig, progress: Progress | None = None) -> dict[str, Calibration]:
     """The threshold of every calibrated cell (global protocol), by ``CalibrationKey.key()``;
     cached in ``calibration.jsonl``."""
@@ -245,19 +257,17 @@ def run_calibrations(cfg: BenchmarkConfig, progress: Progress | None = None) -> 
     for i, (name_key, (key, cell)) in enumerate(wanted.items()):
         if name_key in done:
             continue
-        name = f"calibrate {cell.task}/{cell.disturbance}/{key.rule}/T_avg {cell.horizon}"
-        if progress:
-            progress(name, i, len(wanted))
+        name = f"{cell.task}/{cell.disturbance}/{key.rule}/T_avg {cell.horizon}"
+        emit(progress, "calibrate", i, len(wanted), name, unit="cell")
         cal_cfg = replace(cfg.calibration, target_avg_horizon=float(cell.horizon))
         known = [c for k, c in done.values() if (k.task, k.checkpoint, k.rule) == (key.task, key.checkpoint, key.rule)
                  and c.c_att > 0]
         if known:  # same forecaster: start near a threshold already found (scaled by T_avg) rather than at 1
             cal_cfg = replace(cal_cfg, initial_c_att=known[-1].c_att * cell.horizon / known[-1].target_avg_horizon)
-        tried = None if progress is None else (
-            lambda c, m, name=name, i=i: progress(f"{name}: C_att {c:.4g} -> mean T_a {m:.2f}", i, len(wanted)))
-        result = calibrate(_base_spec(cfg, cell, key.rule), cal_cfg, cfg.workers, cfg.threads, tried)
+        result = calibrate(_base_spec(cfg, cell, key.rule), cal_cfg, cfg.workers, cfg.threads, progress, "tries")
         log.append(CalibrationRow(key, result))
         done[name_key] = (key, result)
+        emit(progress, "calibrate", i + 1, len(wanted), f"{name}: C_att {result.c_att:.4g}", unit="cell")
     return {k: c for k, (_, c) in done.items()}
 
 
@@ -296,8 +306,13 @@ def run_benchmark(cfg: BenchmarkConfig, progress: Progress | None = None) -> Pat
     """Calibrate, run every missing episode, then write the tables and plots; returns ``out``."""
     from sahorizon.evaluation.report import write_report
 
+    import yaml
+
     check_inputs(cfg)
     out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / CONFIG_FILE).write_text(f"# the config of the last run that wrote these rows\n"
+                                   f"{yaml.safe_dump(cfg.to_dict(), sort_keys=False)}")
     calibrations = run_calibrations(cfg, progress)
     log = episode_log(out)
     done = {row.key() for row in log.read()}
@@ -310,8 +325,7 @@ def run_benchmark(cfg: BenchmarkConfig, progress: Progress | None = None) -> Pat
         row.cell = by_identity[(json.dumps(row.spec, sort_keys=True), row.seed)]
         log.append(row)
         finished += 1
-        if progress:
-            progress("episodes", finished, total)
+        emit(progress, "episodes", finished, total, unit="ep")
     if per_episode:
         cal = replace(cfg.calibration, episodes=1)
         jobs = [(s.with_rule(s.rule.with_threshold(1.0)), replace(cal, target_avg_horizon=float(c.horizon)), cfg.threads)
@@ -322,8 +336,7 @@ def run_benchmark(cfg: BenchmarkConfig, progress: Progress | None = None) -> Pat
                 row.cell = cell
                 log.append(row)
                 finished += 1
-                if progress:
-                    progress("episodes (per-episode calibration)", finished, total)
+                emit(progress, "episodes", finished, total, "per-episode calibration", unit="ep")
         finally:
             pool.terminate()
             pool.join()

@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from sahorizon.evaluation.jobs import EpisodeSpec, run_specs
+from sahorizon.progress import Progress, emit
 from sahorizon.evaluation.results import Calibration, EpisodeRow
 from sahorizon.rules.threshold import Measure, bisect_threshold
 
@@ -67,8 +68,11 @@ def _check_calibrated(spec: EpisodeSpec) -> None:
 
 
 def calibrate(spec: EpisodeSpec, cfg: CalibrationConfig, workers: int = 1, threads: int = 1,
-              progress: Callable[[float, float], None] | None = None) -> Calibration:
-    """Global threshold for ``spec``'s rule (its current threshold is ignored) on the calibration seeds."""
+              progress: Progress | None = None, name: str = "calibrate") -> Calibration:
+    """Global threshold for ``spec``'s rule (its current threshold is ignored) on the calibration seeds.
+
+    ``progress`` gets an event named ``name`` after every closed-loop try (``done`` tries so far).
+    """
     _check_calibrated(spec)
     seeds = list(cfg.seeds)
 
@@ -78,7 +82,13 @@ def calibrate(spec: EpisodeSpec, cfg: CalibrationConfig, workers: int = 1, threa
         mean, horizons = _pooled(rows)
         return mean, horizons, rows
 
-    result, _ = _probe_then_bisect(measure, spec, cfg, progress)
+    tries: list[int] = []
+
+    def tried(c_att: float, mean: float) -> None:
+        tries.append(1)
+        emit(progress, name, len(tries), None, f"C_att {c_att:.4g} -> mean T_a {mean:.2f}", unit="try")
+
+    result, _ = _probe_then_bisect(measure, spec, cfg, tried)
     result.seeds = seeds
     return result
 

@@ -9,7 +9,6 @@ checkpoint-selection seeds that training uses (``SELECTION_SEED_START``).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -19,6 +18,7 @@ import numpy as np
 from sahorizon.evaluation.jobs import EpisodeSpec, run_specs
 from sahorizon.evaluation.results import EpisodeRow, episode_log
 from sahorizon.paths import project_path
+from sahorizon.progress import Progress, emit
 from sahorizon.rules import FixedSpec
 
 TEST_SEED_START = 100_000
@@ -119,9 +119,11 @@ def eval_specs(cfg: EvalConfig, seeds: list[int]) -> list[EpisodeSpec]:
     return [base.with_seed(s) for s in seeds]
 
 
-def evaluate(cfg: EvalConfig, out: Path, progress: Callable[[EpisodeRow], None] | None = None
-             ) -> tuple[EvalSummary, list[EpisodeRow]]:
-    """Run the missing seeds of ``cfg`` and append them to ``out``; returns the summary of all."""
+def evaluate(cfg: EvalConfig, out: Path, progress: Progress | None = None) -> tuple[EvalSummary, list[EpisodeRow]]:
+    """Run the missing seeds of ``cfg`` and append them to ``out``; returns the summary of all.
+
+    ``progress`` gets an ``eval`` event per finished episode (successes so far in its status).
+    """
     out.parent.mkdir(parents=True, exist_ok=True)
     log = episode_log(out.parent, out.name)
     done = read_results(out, cfg.identity())
@@ -133,7 +135,7 @@ def evaluate(cfg: EvalConfig, out: Path, progress: Callable[[EpisodeRow], None] 
         row.eval = cfg.identity()
         log.append(row)
         rows.append(row)
-        if progress:
-            progress(row)
+        wins = sum(r.success for r in rows)
+        emit(progress, "eval", len(rows), len(wanted), f"success {wins}/{len(rows)}", unit="ep")
     rows.sort(key=lambda r: r.seed)
     return summarize(rows), rows

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from sahorizon.evaluation.evaluate import wilson_interval
-from sahorizon.evaluation.results import CalibrationRow, EpisodeRow
+from sahorizon.evaluation.results import CalibrationRow, EpisodeRow, calibration_log, episode_log, unique
 from sahorizon.execution import ChunkRecord
 
 
@@ -160,8 +160,22 @@ def write_csv(summaries: list[CellSummary], path: Path) -> None:
             writer.writerow(row)
 
 
-def report_markdown(rows: list[EpisodeRow], calibrations: list[CalibrationRow], title: str) -> str:
-    """The benchmark's tables from its rows alone: what ``table.md`` holds and ``sahorizon report`` prints."""
+def load_rows(directory: str | Path) -> tuple[list[EpisodeRow], list[CalibrationRow]]:
+    """A benchmark folder's episode rows (one per cell and seed) and calibration rows."""
+    directory = Path(directory)
+    log = episode_log(directory)
+    if not log.exists():
+        raise FileNotFoundError(f"{directory}: no results.jsonl rows (is it a benchmark's out or a results/ folder?)")
+    rows = unique(log.read())
+    missing = [f"{where}" for where, r in log.iter() if r.cell is None]
+    if missing:
+        raise ValueError(f"{missing[0]}: an episode row without a benchmark cell (an eval result?)")
+    return rows, calibration_log(directory).read()
+
+
+def report_markdown(rows: list[EpisodeRow], calibrations: list[CalibrationRow], title: str | None = None) -> str:
+    """The benchmark's tables from its rows alone: what ``sahorizon report`` prints (and the README
+    shows), and, under a ``# Benchmark <title>`` heading, ``table.md``."""
     summaries = summarize_cells(rows)
     seeds = sorted({r.seed for r in rows})
     text = f"{len(rows)} episodes; test seeds {_seed_range(seeds)}"
@@ -169,7 +183,7 @@ def report_markdown(rows: list[EpisodeRow], calibrations: list[CalibrationRow], 
         cal_seeds = sorted({s for c in calibrations for s in c.calibration.seeds})
         protocols = sorted({r.cell.protocol for r in rows if calibration_rule(r.cell.rule)} or {"global"})
         text += f"; calibration seeds {_seed_range(cal_seeds)} ({', '.join(protocols)} protocol)"
-    header = [f"# Benchmark {title}", "", text + ".", ""]
+    header = ([f"# Benchmark {title}", ""] if title else []) + [text + ".", ""]
     for c in calibrations:
         k, cal = c.key, c.calibration
         rule = "" if k.rule == "sa" else f" [{k.rule}]"

@@ -1,0 +1,40 @@
+"""Every README table that names a results folder is exactly what ``sahorizon report`` prints for it.
+
+A table is marked in README.md as::
+
+    <!-- report results/<name> -->
+    ...the output of `sahorizon report results/<name>`...
+    <!-- /report -->
+
+Figures without rows in ``results/`` are not reported (issue E), so every ``results/<name>`` the
+README names must exist and hold rows.
+"""
+
+import re
+from pathlib import Path
+
+import pytest
+
+from sahorizon.evaluation.report import load_rows, report_markdown
+
+ROOT = Path(__file__).resolve().parents[1]
+README = (ROOT / "README.md").read_text()
+BLOCK = re.compile(r"<!-- report (results/[\w.-]+) -->\n(.*?)<!-- /report -->", re.S)
+
+
+def test_readme_has_report_blocks():
+    assert BLOCK.findall(README), "README.md names no results folder"
+
+
+@pytest.mark.parametrize("folder, text", BLOCK.findall(README), ids=lambda v: v if v.startswith("results/") else "")
+def test_readme_table_is_what_report_prints(folder, text, monkeypatch):
+    monkeypatch.chdir(ROOT)  # rows hold paths relative to the project root
+    rows, calibrations = load_rows(ROOT / folder)
+    assert text == report_markdown(rows, calibrations), f"README's table for {folder} differs from `sahorizon report {folder}`"
+
+
+def test_every_results_folder_the_readme_names_exists():
+    named = set(re.findall(r"\bresults/([\w.-]+)", README))
+    missing = [n for n in sorted(named) if not (ROOT / "results" / n / "results.jsonl").exists()
+               and not list((ROOT / "results" / n).glob("results.*.jsonl.gz"))]
+    assert not missing, f"README.md names results folders without rows: {missing}"
