@@ -30,7 +30,7 @@ def test_collect_then_inspect(tmp_path):
 def test_bad_task_is_a_usage_error(tmp_path):
     result = runner.invoke(app, ["collect", "--task", "lfit", "--out", str(tmp_path / "x.hdf5")])
     assert result.exit_code == 2
-    assert "Did you mean 'lift'" in result.output
+    assert "did you mean 'lift'" in result.output
 
 
 def test_inspect_reports_a_bad_file(tmp_path):

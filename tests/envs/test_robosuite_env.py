@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from sahorizon.envs.robosuite_env import EnvConfig
-from sahorizon.envs.tasks import LOW_DIM_KEYS, TASKS
+from sahorizon.tasks import LOW_DIM_KEYS, TASKS
 
 
 def _hold_actions(obs, n, seed=0):

@@ -63,6 +63,6 @@ def test_noise_config_is_validated():
 
 
 def test_unknown_expert_suggests_the_closest():
-    with pytest.raises(KeyError, match="Did you mean 'lift'"):
+    with pytest.raises(KeyError, match="did you mean 'lift'"):
         get_expert("lfit")
     assert set(EXPERTS) >= {"lift", "can", "square"}

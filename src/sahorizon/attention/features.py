@@ -15,7 +15,7 @@ orientation (principal eigenvector of ``Σ q qᵀ``), not ``w ≥ 0``: a top-dow
 ``w ≈ 0``, where that rule would flip back and forth.
 
 Which components of ``object`` are positions and quaternions follows the task's observable
-list (:mod:`sahorizon.envs.tasks`): names ending in ``_pos`` are 3-D, ``_quat`` 4-D (xyzw).
+list (:mod:`sahorizon.tasks`): names ending in ``_pos`` are 3-D, ``_quat`` 4-D (xyzw).
 """
 
 from __future__ import annotations
@@ -27,8 +27,8 @@ from typing import Any
 
 import numpy as np
 
-from sahorizon.envs.tasks import LOW_DIM_KEYS, get_task
-from sahorizon.policies._config import check_fields
+from sahorizon.config import check_fields
+from sahorizon.tasks import LOW_DIM_KEYS, get_task
 from sahorizon.timeline import obs_indices
 
 Kind = str  # "pos", "quat" or "other"

@@ -25,10 +25,10 @@ import torch
 from torch import nn
 
 from sahorizon.attention.features import FeatureMap
+from sahorizon.config import check_fields
 from sahorizon.data.normalizer import MinMaxNormalizer
 from sahorizon.data.rotation import actions_to_rot6d
 from sahorizon.model_dir import load_model_dir, save_model_dir
-from sahorizon.policies._config import check_fields
 
 
 @dataclass(frozen=True)

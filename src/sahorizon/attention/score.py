@@ -23,7 +23,7 @@ from typing import Any
 import torch
 from torch import nn
 
-from sahorizon.policies._config import check_fields
+from sahorizon.config import check_fields
 
 
 @dataclass(frozen=True)

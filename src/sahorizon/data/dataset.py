@@ -19,7 +19,7 @@ from torch.utils.data import Dataset
 from sahorizon.data.hdf5 import DemoFile
 from sahorizon.data.normalizer import MinMaxNormalizer
 from sahorizon.data.rotation import actions_to_rot6d
-from sahorizon.envs.tasks import LOW_DIM_KEYS
+from sahorizon.tasks import LOW_DIM_KEYS
 from sahorizon.timeline import chunk_indices, obs_indices
 
 ACTION_KEY = "action"

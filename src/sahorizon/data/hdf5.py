@@ -31,7 +31,7 @@ from typing import Any
 import h5py
 import numpy as np
 
-from sahorizon.envs.tasks import ENV_NAME_TO_TASK, LOW_DIM_KEYS, get_task
+from sahorizon.tasks import ENV_NAME_TO_TASK, LOW_DIM_KEYS, get_task
 
 ACTION_DIM = 7  # OSC pose: pos(3), axis-angle(3), gripper(1)
 _DEMO_RE = re.compile(r"^demo_(\d+)$")

@@ -1,5 +1,2 @@
-"""Simulated tasks. Import :mod:`sahorizon.envs.robosuite_env` for the robosuite adapter."""
-
-from sahorizon.envs.tasks import LOW_DIM_KEYS, TASKS, TaskSpec, get_task
-
-__all__ = ["LOW_DIM_KEYS", "TASKS", "TaskSpec", "get_task"]
+"""Simulated tasks. Import :mod:`sahorizon.envs.robosuite_env` for the robosuite adapter; the task
+table itself is :mod:`sahorizon.tasks` (below data and attention, which must not import envs)."""

@@ -25,11 +25,9 @@ import numpy as np
 
 from sahorizon.envs.protocol import Obs, StepResult
 from sahorizon.envs.robosuite_env import RobosuiteEnv
-from sahorizon.envs.tasks import CONTROL_FREQ_HZ
+from sahorizon.tasks import CONTROL_FREQ_HZ, TASKS
 
 KINDS = ("none", "moving", "jumping")
-# the free joint of the object a disturbance moves, per task
-OBJECT_JOINTS = {"lift": "cube_joint0", "can": "Can_joint0", "square": "SquareNut_joint0"}
 
 
 @dataclass(frozen=True)
@@ -68,13 +66,13 @@ class DisturbedEnv:
     """A :class:`RobosuiteEnv` whose object is moved by a disturbance; same protocol as the env."""
 
     def __init__(self, env: RobosuiteEnv, config: DisturbanceConfig):
-        task = env.spec.name
-        if config.kind != "none" and task not in OBJECT_JOINTS:
-            raise ValueError(f"disturbances are defined for {', '.join(OBJECT_JOINTS)}, not {task!r}")
+        if config.kind != "none" and env.spec.object_joint is None:
+            defined = ", ".join(name for name, spec in TASKS.items() if spec.object_joint is not None)
+            raise ValueError(f"disturbances are defined for {defined}, not {env.spec.name!r}")
         self.env = env
         self.config = config
         self.spec = env.spec
-        self._joint = OBJECT_JOINTS.get(task)
+        self._joint = env.spec.object_joint  # the task table's free joint of the moved object
         self._reset_record(0)
 
     # ----------------------------------------------------------------- protocol
@@ -156,7 +154,7 @@ class DisturbedEnv:
 
 def displaced_state(env: RobosuiteEnv, state: np.ndarray, delta: np.ndarray) -> np.ndarray:
     """A copy of the flattened ``state`` ``(S,)`` with the task's object moved by ``delta`` ``(3,)`` m."""
-    joint = OBJECT_JOINTS.get(env.spec.name)
+    joint = env.spec.object_joint
     if joint is None:
         raise ValueError(f"no disturbable object is defined for {env.spec.name!r}")
     addr = env.raw.sim.model.get_joint_qpos_addr(joint)[0]

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from sahorizon.envs.protocol import Obs, StepResult
-from sahorizon.envs.tasks import CONTROL_FREQ_HZ, TaskSpec, get_task
+from sahorizon.tasks import CONTROL_FREQ_HZ, TaskSpec, get_task
 
 
 class _DropBelowError(logging.Filter):

@@ -2,8 +2,7 @@
 
 from __future__ import annotations
 
-import difflib
-
+from sahorizon.config import did_you_mean
 from sahorizon.experts.base import Expert, ExpertNoise
 from sahorizon.experts.can import CanExpert
 from sahorizon.experts.lift import LiftExpert
@@ -20,9 +19,8 @@ EXPERTS: dict[str, type[Expert]] = {
 
 def get_expert(task: str, noise: ExpertNoise | None = None) -> Expert:
     if task not in EXPERTS:
-        close = difflib.get_close_matches(task, list(EXPERTS), n=1)
-        hint = f" Did you mean {close[0]!r}?" if close else ""
-        raise KeyError(f"no scripted expert for task {task!r}; have: {', '.join(EXPERTS)}.{hint}")
+        raise KeyError(f"no scripted expert for task {task!r}{did_you_mean(str(task), EXPERTS)}; "
+                       f"have: {', '.join(EXPERTS)}")
     return EXPERTS[task](noise)
 
 

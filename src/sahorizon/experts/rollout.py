@@ -8,8 +8,8 @@ import numpy as np
 
 from sahorizon.data.hdf5 import Episode
 from sahorizon.envs.robosuite_env import RobosuiteEnv
-from sahorizon.envs.tasks import LOW_DIM_KEYS
 from sahorizon.experts.base import Expert
+from sahorizon.tasks import LOW_DIM_KEYS
 
 
 @dataclass

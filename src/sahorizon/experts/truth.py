@@ -30,8 +30,10 @@ from sahorizon.envs.robosuite_env import RobosuiteEnv
 from sahorizon.experts import get_expert
 from sahorizon.experts.base import TraceStep
 from sahorizon.experts.rollout import run_expert
+from sahorizon.tasks import TASKS
 
-TRUTH_TASKS = ("lift", "can")  # experts whose plans declare what follows the object
+# experts whose plans declare what follows the object (the task table's expert_truth)
+TRUTH_TASKS = tuple(name for name, spec in TASKS.items() if spec.expert_truth)
 
 
 def replay_trace(env: RobosuiteEnv, episode: Episode, name: str = "demo") -> list[TraceStep]:

@@ -16,18 +16,17 @@ from torch import nn
 
 from sahorizon.data.normalizer import MinMaxNormalizer
 from sahorizon.model_dir import CONFIG_FILE, WEIGHTS_FILE, CheckpointError, load_model_dir, save_model_dir
+from sahorizon.policies.registry import POLICIES, get_policy_class
 
 __all__ = ["CheckpointError", "load_policy", "save_policy"]
 
 
 def save_policy(policy: nn.Module, directory: str | Path) -> Path:
     """Write ``policy`` to ``directory`` (created if needed); returns the directory."""
-    from sahorizon.policies import POLICIES  # the registry imports this module
-
     name = getattr(type(policy), "name", None)
     if POLICIES.get(name) is not type(policy):
         raise TypeError(
-            f"{type(policy).__name__} is not registered in sahorizon.policies.POLICIES under its name {name!r}; "
+            f"{type(policy).__name__} is not registered in sahorizon.policies.registry.POLICIES under its name {name!r}; "
             "a checkpoint of it could not be loaded"
         )
     return save_model_dir(directory, policy.state_dict(), policy.normalizer.state_dict(),
@@ -41,8 +40,6 @@ def load_policy(directory: str | Path, device: str | torch.device = "cpu") -> nn
     for an unknown policy name (with a suggestion), a bad config, missing/unexpected weights or
     a shape mismatch (naming the weight), or normaliser statistics that do not fit the config.
     """
-    from sahorizon.policies import get_policy_class  # the registry imports this module
-
     directory = Path(directory)
     meta, weights, norm_state = load_model_dir(directory, "policy checkpoint", required=("policy", "config"))
     config_path, weights_path = directory / CONFIG_FILE, directory / WEIGHTS_FILE

@@ -27,9 +27,9 @@ from diffusers import DDIMScheduler, DDPMScheduler
 from einops import rearrange
 from torch import nn
 
+from sahorizon.config import check_fields, did_you_mean
 from sahorizon.data.normalizer import MinMaxNormalizer
 from sahorizon.data.rotation import actions_from_rot6d
-from sahorizon.config import check_fields, did_you_mean
 from sahorizon.policies.base import ENV_ACTION_DIM, ObsDims, PolicySpec, SamplingTrace, TracedChunk, freeze_obs_dims
 from sahorizon.policies.unet import ConditionalUnet1D, UNetConfig
 

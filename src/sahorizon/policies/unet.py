@@ -24,7 +24,7 @@ import torch
 from einops import rearrange
 from torch import nn
 
-from sahorizon.policies._config import check_fields
+from sahorizon.config import check_fields
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,5 @@
-"""Small helpers shared by policy configs and the registry: strict field checks, "did you mean"."""
+"""Small helpers shared by every config and registry (policies, attention, tasks, label sources):
+strict field checks and the one "did you mean" hint (DESIGN.md, style 6)."""
 
 from __future__ import annotations
 

@@ -1,0 +1,92 @@
+"""The one task table (DESIGN.md, "Plug-in points"): the four robomimic tasks, their episode
+limits, how robomimic's ``object`` vector is built, the object a disturbance moves, whether the
+scripted expert gives ground-truth SA, and the presets (T_H, fixed T_a, training steps).
+
+It sits below data, envs, attention and training and imports none of them, so each of those
+reads the same table instead of keeping its own per-task dictionary.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from sahorizon.config import did_you_mean
+
+LOW_DIM_KEYS: tuple[str, ...] = ("object", "robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos")
+CONTROL_FREQ_HZ = 20
+
+
+@dataclass(frozen=True)
+class TaskPreset:
+    """Per-task defaults of policy training and of the forecaster (DESIGN.md, index conventions)."""
+
+    pred_horizon: int  # T_H
+    exec_horizon: int  # fixed T_a used for selection rollouts (the paper's T_avg)
+    steps: int  # policy training steps
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.exec_horizon <= self.pred_horizon:
+            raise ValueError(f"exec_horizon must lie in [1, pred_horizon={self.pred_horizon}], got {self.exec_horizon}")
+        if self.steps < 1:
+            raise ValueError(f"steps must be >= 1, got {self.steps}")
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    """One task.
+
+    ``object_observables`` are robosuite observable names concatenated, in this order, into
+    robomimic's ``object`` key. robosuite 1.5 orders its own ``object-state`` differently
+    (relative poses first); robomimic's published datasets (robosuite 1.2/1.3) put each object's
+    world pose first, then its pose relative to the end effector, which is what we write.
+
+    ``object_joint`` is the free joint of the object a disturbance moves (None: no disturbance
+    is defined, as for tool_hang); ``expert_truth`` says whether the scripted expert's plan
+    declares what follows the object, so that ground-truth SA can be computed (experts.truth).
+    """
+
+    name: str
+    env_name: str  # robosuite environment class, also robomimic's env_args["env_name"]
+    horizon: int  # episode limit in control steps (robomimic's)
+    object_observables: tuple[str, ...]
+    object_dim: int
+    preset: TaskPreset
+    object_joint: str | None
+    expert_truth: bool
+    env_kwargs: tuple[tuple[str, object], ...] = ()
+
+
+def _pose_obs(obj: str) -> tuple[str, ...]:
+    return (f"{obj}_pos", f"{obj}_quat", f"{obj}_to_robot0_eef_pos", f"{obj}_to_robot0_eef_quat")
+
+
+TASKS: dict[str, TaskSpec] = {
+    "lift": TaskSpec("lift", "Lift", 400, ("cube_pos", "cube_quat", "gripper_to_cube_pos"), 10,
+                     preset=TaskPreset(32, 16, 3000), object_joint="cube_joint0", expert_truth=True),
+    "can": TaskSpec("can", "PickPlaceCan", 400, _pose_obs("Can"), 14,
+                    preset=TaskPreset(32, 16, 6000), object_joint="Can_joint0", expert_truth=True),
+    "square": TaskSpec("square", "NutAssemblySquare", 400, _pose_obs("SquareNut"), 14,
+                       preset=TaskPreset(64, 32, 10000), object_joint="SquareNut_joint0", expert_truth=False),
+    "tool_hang": TaskSpec(
+        "tool_hang",
+        "ToolHang",
+        700,
+        _pose_obs("base") + _pose_obs("frame") + _pose_obs("tool") + ("frame_is_assembled", "tool_on_frame"),
+        44,
+        preset=TaskPreset(64, 32, 10000),
+        object_joint=None,
+        expert_truth=False,
+    ),
+}
+
+ENV_NAME_TO_TASK = {spec.env_name: name for name, spec in TASKS.items()}
+
+
+def get_task(name: str) -> TaskSpec:
+    """Look a task up by our name (``lift``) or robosuite's (``Lift``), with a did-you-mean error."""
+    if name in TASKS:
+        return TASKS[name]
+    if name in ENV_NAME_TO_TASK:
+        return TASKS[ENV_NAME_TO_TASK[name]]
+    hint = did_you_mean(str(name), list(TASKS) + list(ENV_NAME_TO_TASK))
+    raise KeyError(f"unknown task {name!r}{hint}; known: {', '.join(TASKS)}")
