@@ -29,7 +29,7 @@ import numpy as np
 
 from sahorizon.config import check_fields
 from sahorizon.tasks import LOW_DIM_KEYS, get_task
-from sahorizon.timeline import obs_indices
+from sahorizon.timeline import chunk_index_matrix, obs_index_matrix
 
 Kind = str  # "pos", "quat" or "other"
 
@@ -132,7 +132,7 @@ class FeatureMap:
         """An episode's ``{key: (T, D)}`` -> ``(T, dim)``: ``x_t`` for every step (start padded)."""
         frames = self.frame(obs)  # (T, F)
         length = len(frames)
-        idx = np.stack([obs_indices(t, self.config.obs_horizon, length) for t in range(length)])  # (T, To)
+        idx = obs_index_matrix(length, self.config.obs_horizon)  # (T, To)
         return frames[idx].reshape(length, -1)
 
     def history(self, obs_history: Mapping[str, np.ndarray]) -> np.ndarray:
@@ -178,8 +178,7 @@ class FeatureMap:
 def action_windows(actions: np.ndarray, window: int) -> np.ndarray:
     """``(T, A)`` -> ``(T, window * A)``: ``[a_t .. a_{t+w-1}]`` per step, the end padded (timeline)."""
     length = len(actions)
-    idx = np.clip(np.arange(length)[:, None] + np.arange(window)[None], 0, length - 1)
-    return actions[idx].reshape(length, -1)
+    return actions[chunk_index_matrix(length, window)].reshape(length, -1)
 
 
 def group_shares(groups: Sequence[tuple[str, Sequence[int]]], values: np.ndarray) -> dict[str, float]:

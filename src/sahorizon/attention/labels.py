@@ -35,6 +35,7 @@ from sahorizon.attention.estimator import SpatialAttentionEstimator
 from sahorizon.attention.features import FeatureMap, action_windows
 from sahorizon.data.hdf5 import DemoFile, Episode
 from sahorizon.data.rotation import actions_to_rot6d
+from sahorizon.timeline import obs_index_matrix
 
 FEATURES_FILE = "features.json"
 CROSSFIT_FILE = "crossfit.json"
@@ -229,7 +230,7 @@ def _policy_attention(model: ScoreModel, policy: Any, episode: Episode, x: np.nd
     spec = policy.spec
     gen = torch.Generator().manual_seed(options.seed)
     length = episode.length
-    idx = np.clip(np.arange(length)[:, None] + np.arange(-spec.obs_horizon + 1, 1)[None], 0, length - 1)
+    idx = obs_index_matrix(length, spec.obs_horizon)  # (T, To)
     hist = {k: np.repeat(episode.obs[k][idx], options.n_samples, axis=0) for k in spec.obs_keys}  # (T*N, To, D)
     chunks = policy.predict_chunk(hist, generator=gen)  # (T*N, T_H, 7)
     chunks = chunks.detach().cpu().double().numpy() if isinstance(chunks, torch.Tensor) else np.asarray(chunks)

@@ -20,7 +20,7 @@ from sahorizon.data.hdf5 import DemoFile
 from sahorizon.data.normalizer import MinMaxNormalizer
 from sahorizon.data.rotation import actions_to_rot6d
 from sahorizon.tasks import LOW_DIM_KEYS
-from sahorizon.timeline import chunk_indices, obs_indices
+from sahorizon.timeline import chunk_indices, chunk_indices_at, obs_indices, obs_indices_at
 
 ACTION_KEY = "action"
 
@@ -117,9 +117,8 @@ class SequenceDataset(Dataset):
         t = self._sample_step[idx]
         length = self.episode_lengths[ep]
         start = self._starts[ep]
-        # Same clamping as timeline.obs_indices / chunk_indices, for B windows at once.
-        oi = start[:, None] + np.clip(t[:, None] + np.arange(-self.obs_horizon + 1, 1)[None], 0, length[:, None] - 1)
-        ci = start[:, None] + np.clip(t[:, None] + np.arange(self.pred_horizon)[None], 0, length[:, None] - 1)
+        oi = start[:, None] + obs_indices_at(t, self.obs_horizon, length)  # (B, To)
+        ci = start[:, None] + chunk_indices_at(t, self.pred_horizon, length)  # (B, T_H)
         return {
             "obs": {k: torch.from_numpy(v[oi]) for k, v in self._obs.items()},
             ACTION_KEY: torch.from_numpy(self._actions[ci]),
