@@ -5,23 +5,22 @@ number of control steps the policy still executed blind after the disturbance fi
 observation (``evaluation.report.reaction_delay``). Under a fixed horizon the disturbance strikes
 at whatever phase of the running chunk the episode's course brings (not uniform: approaches take
 similar times), so the delay is spread over 1..T_a without a rule choosing it: success against
-delay within one fixed-T_a cell set is the closest this data comes to an experiment on the paper's
-premise (short horizons react, long ones are blind). Rows of several rules or T_a mix that with
-the rules' own effects; ``--rule fixed --horizon 16`` keeps the clean comparison.
+delay within one fixed-T_a cell is the closest this data comes to an experiment on the paper's
+premise (short horizons react, long ones are blind). ``sahorizon report`` prints the same table
+with quarter-of-T_a bins; this script takes other bins and filters.
 
     .venv/bin/python benchmarks/reaction_delay.py results/lift_reaction [more folders] \
-        [--rule fixed] [--horizon 16] [--bins 1,5,9,17,33]
+        [--rule fixed] [--horizon 32] [--bins 1,9,17,33]
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
-from collections import defaultdict
 from pathlib import Path
 
-from sahorizon.evaluation.evaluate import wilson_interval
-from sahorizon.evaluation.report import load_rows, reaction_delay
+from sahorizon.evaluation.report import delay_table, load_rows
+from sahorizon.evaluation.results import unique
 
 
 def main() -> None:
@@ -34,40 +33,16 @@ def main() -> None:
     edges = [int(e) for e in args.bins.split(",")]
     if len(edges) < 2 or edges != sorted(edges):
         sys.exit(f"--bins must be at least two increasing integers, got {args.bins!r}")
-    groups: dict[tuple[str, str, int], list[bool]] = defaultdict(list)
-    never: dict[tuple[str, str], int] = defaultdict(int)
-    seen: set[tuple[str, int]] = set()  # the same cell and seed in two folders (shared fixed rows) count once
+    rows = []
     for folder in args.folders:
         try:
-            rows, _ = load_rows(Path(folder))
+            rows += load_rows(Path(folder))[0]
         except (FileNotFoundError, ValueError) as err:
             sys.exit(str(err))
-        for row in rows:
-            cell = row.cell
-            if cell.disturbance == "none" or (args.rule and cell.rule != args.rule):
-                continue
-            if args.horizon is not None and cell.horizon != args.horizon:
-                continue
-            key = row.key()
-            if key in seen:
-                continue
-            seen.add(key)
-            delay = reaction_delay(row)
-            if delay is None:
-                never[(cell.task, cell.disturbance)] += 1
-                continue
-            b = next((i for i in range(len(edges) - 1) if edges[i] <= delay < edges[i + 1]), None)
-            if b is not None:
-                groups[(cell.task, cell.disturbance, b)].append(bool(row.success))
+    rows = [r for r in unique(rows)  # the same cell and seed in two folders (shared fixed rows) count once
+            if (not args.rule or r.cell.rule == args.rule) and (args.horizon is None or r.cell.horizon == args.horizon)]
     print(f"rule: {args.rule or 'all'}; T_a / T_avg: {args.horizon or 'all'}; folders: {', '.join(args.folders)}")
-    print("| task | disturbance | delay (steps) | episodes | success | 95 % CI |")
-    print("|---|---|---|---|---|---|")
-    for (task, dist, b), wins in sorted(groups.items()):
-        lo, hi = wilson_interval(sum(wins), len(wins))
-        print(f"| {task} | {dist} | {edges[b]}–{edges[b + 1] - 1} | {len(wins)} | "
-              f"{sum(wins) / len(wins):.2f} | [{lo:.2f}, {hi:.2f}] |")
-    for (task, dist), n in sorted(never.items()):
-        print(f"{task} {dist}: {n} episodes where the disturbance never acted (left out)")
+    print(delay_table(rows, edges), end="")
 
 
 if __name__ == "__main__":

@@ -57,3 +57,23 @@ def test_horizon_and_delay_of_the_chunk_running_when_the_disturbance_hit():
     assert _trigger_horizon(row) == 20 and reaction_delay(row) == 20
     row.meta["disturbance"]["trigger_step"] = None
     assert _trigger_horizon(row) is None and reaction_delay(row) is None
+
+
+def test_delay_table_bins_by_quarters_of_the_horizon():
+    from sahorizon.evaluation.report import delay_bins, delay_table
+
+    assert delay_bins(16) == [1, 5, 9, 13, 17, 10**9]
+    rows = []
+    for seed, (trigger, success) in enumerate([(2, True), (6, False), (14, True), (None, False)]):
+        row = _row("lift", "jumping", "fixed", "a", seed, success, [16, 16])
+        row.cell = CellKey("lift", "jumping", "fixed", 16, "a", disturbance_config={"kind": "jumping"})
+        row.chunks = [ChunkRecord(0, 16, 0.0, 0.0), ChunkRecord(16, 16, 0.0, 0.0)]
+        row.meta = {"disturbance": {"trigger_step": trigger}}
+        rows.append(row)
+    rows.append(_row("lift", "none", "fixed", "a", 9, True, [16]))  # undisturbed: left out
+    table = delay_table(rows)
+    # delays: 16 - 2 = 14, 16 - 6 = 10, 16 - 14 = 2
+    assert "| lift | jumping | fixed | 16 | 1–4 | 1 | 1.00 |" in table
+    assert "| lift | jumping | fixed | 16 | 9–12 | 1 | 0.00 |" in table
+    assert "| lift | jumping | fixed | 16 | 13–16 | 1 | 1.00 |" in table
+    assert "| lift | jumping | fixed | 16 | never acted | 1 | – | – |" in table and "| none |" not in table

@@ -17,8 +17,8 @@ def test_resume_reproduces_an_uninterrupted_run(lift_demos, tmp_path):
 
     cfg = TrainConfig(data=str(lift_demos), out=str(tmp_path / "b"), **TINY)
 
-    def interrupt(step, total, loss):
-        if step == 7:
+    def interrupt(event):
+        if event.name == "train" and event.done == 7:
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):

@@ -19,8 +19,8 @@ def test_crossfit_labels_are_out_of_fold(lift_demos, tmp_path):
     out = tmp_path / "cv"
     cfg = ScoreTrainConfig(str(lift_demos), str(out), estimator=TINY, folds=3)
     steps = []
-    result = train_scores(cfg, progress=lambda step, loss: steps.append(step))
-    assert isinstance(result, CrossFitScores) and max(steps) == 3 * TINY.steps - 1
+    result = train_scores(cfg, progress=lambda event: steps.append((event.done, event.total)))
+    assert isinstance(result, CrossFitScores) and max(steps) == (3 * TINY.steps, 3 * TINY.steps)
     with DemoFile(lift_demos) as f:
         names, lengths = f.demo_names, f.lengths
     assert result.fold_of == {name: i for i, name in enumerate(names)}
@@ -59,8 +59,8 @@ def test_fit_resumes_bit_for_bit_after_ctrl_c(tmp_path):
     cfg = EstimatorConfig(hidden=16, depth=1, steps=120, batch_size=32, warmup_steps=2, threads=1)
     whole = fit_estimator(o, a, config=cfg, seed=3)
 
-    def interrupt(step, loss):
-        if step >= 60:
+    def interrupt(event):
+        if event.done - 1 >= 60:
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):

@@ -6,7 +6,8 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from tqdm import tqdm
+
+from sahorizon.progress import ProgressBars
 
 app = typer.Typer(help="Train models: the base policy, the SA score model, the SA forecaster.",
                   no_args_is_help=True, add_completion=False)
@@ -45,25 +46,15 @@ def policy(
                           exec_horizon=exec_horizon, keep_best=keep_best, save_every=save_every, threads=threads)
     except ValueError as err:
         raise typer.BadParameter(str(err)) from None
-    bar = tqdm(desc="train policy", unit="step")
-
-    def progress(step: int, total: int, loss: float) -> None:
-        if bar.total != total:
-            bar.total, bar.n = total, step - 1
-        bar.set_postfix(loss=f"{loss:.4f}", refresh=False)
-        bar.update(1)
-
     try:
-        result = train_policy(cfg, resume=resume, progress=progress)
+        with ProgressBars() as bars:
+            result = train_policy(cfg, resume=resume, progress=bars)
     except KeyboardInterrupt:
-        bar.close()
         typer.echo("\ninterrupted; state saved. Continue with the same command plus --resume", err=True)
         raise typer.Exit(130) from None
     except (FileExistsError, FileNotFoundError, ValueError) as err:
-        bar.close()
         typer.echo(f"error: {err}", err=True)
         raise typer.Exit(2) from None
-    bar.close()
     typer.echo(f"{result.out}: {result.steps} steps in {result.seconds:.0f} s, final loss {result.final_loss:.4f}")
     for row in result.best:
         typer.echo(f"  step {row['step']}: selection success {row['success_rate']:.0%}")

@@ -6,29 +6,20 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from tqdm import tqdm
+
+from sahorizon.progress import ProgressBars
 
 
-def _run(desc: str, total: int, fn):
-    bar = tqdm(desc=desc, total=total, unit="step")
-
-    def progress(step: int, loss: float) -> None:
-        bar.n = step + 1
-        bar.set_postfix(loss=f"{loss:.4f}", refresh=False)
-        bar.refresh()
-
+def _run(fn):
     try:
-        return fn(progress)
+        with ProgressBars() as bars:
+            return fn(bars)
     except KeyboardInterrupt:
-        bar.close()
-        typer.echo("\ninterrupted; the last periodic state stands. Continue with the same command plus --resume", err=True)
+        typer.echo("\ninterrupted; state saved. Continue with the same command plus --resume", err=True)
         raise typer.Exit(130) from None
     except (FileExistsError, FileNotFoundError, KeyError, ValueError) as err:
-        bar.close()
         typer.echo(f"error: {err}", err=True)
         raise typer.Exit(2) from None
-    finally:
-        bar.close()
 
 
 def scores(
@@ -60,7 +51,7 @@ def scores(
                                folds=folds)
     except ValueError as err:
         raise typer.BadParameter(str(err)) from None
-    result = _run("train scores", steps * folds, lambda p: train_scores(cfg, resume=resume, progress=p))
+    result = _run(lambda p: train_scores(cfg, resume=resume, progress=p))
     for k, model in enumerate(getattr(result, "models", [result])):
         r = model.estimator.report
         name = f"{out}/fold_{k}" if folds > 1 else str(out)
@@ -96,7 +87,7 @@ def forecaster(
                                     threads=threads)
     except ValueError as err:
         raise typer.BadParameter(str(err)) from None
-    _, summary = _run("train forecaster", steps, lambda p: train_forecaster(cfg, resume=resume, progress=p))
+    _, summary = _run(lambda p: train_forecaster(cfg, resume=resume, progress=p))
     typer.echo(f"{out}: best step {summary['best_step']}, held-out loss {summary['valid_loss']:.4f}, "
                f"Spearman with held-out labels {summary['valid_spearman']:.3f} "
                f"({summary['valid_windows']} held-out windows, T_H {summary['pred_horizon']})")

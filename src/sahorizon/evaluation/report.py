@@ -160,6 +160,49 @@ def write_csv(summaries: list[CellSummary], path: Path) -> None:
             writer.writerow(row)
 
 
+def delay_bins(horizon: int) -> list[int]:
+    """Left-closed edges of reaction-delay bins for a cell at ``horizon``: its quarters, e.g. 16 ->
+    1-4, 5-8, 9-12, 13-16, then one bin for longer delays (adaptive rules can exceed T_avg)."""
+    step = max(1, horizon // 4)
+    edges = sorted({1 + i * step for i in range(4)} | {horizon + 1})
+    return edges + [10**9]
+
+
+def delay_table(rows: list[EpisodeRow], edges: list[int] | None = None) -> str:
+    """Success by reaction delay (:func:`reaction_delay`) per disturbed cell, in Markdown.
+
+    Observational: the delay is set by where the episode's course puts the disturbance within the
+    running chunk, not randomised; episodes whose disturbance never acted are counted apart.
+    """
+    groups: dict[tuple, list[bool]] = defaultdict(list)
+    never: dict[tuple, int] = defaultdict(int)
+    for r in rows:
+        c = r.cell
+        if c.disturbance_config.get("kind", "none") == "none" and r.trigger_step is None:
+            continue
+        label = (c.task, c.disturbance, c.label, c.horizon)
+        delay = reaction_delay(r)
+        if delay is None:
+            never[label] += 1
+            continue
+        bins = edges or delay_bins(c.horizon)
+        b = next((i for i in range(len(bins) - 1) if bins[i] <= delay < bins[i + 1]), None)
+        if b is not None:
+            groups[label + (bins[b], bins[b + 1])].append(bool(r.success))
+    if not groups and not never:
+        return ""
+    lines = ["| task | disturbance | rule | T_a / T_avg | reaction delay (steps) | episodes | success | 95 % CI (Wilson) |",
+             "|---|---|---|---|---|---|---|---|"]
+    for (task, dist, rule, horizon, lo, hi), wins in sorted(groups.items()):
+        span = f"{lo}–{hi - 1}" if hi < 10**9 else f"≥ {lo}"
+        ci = wilson_interval(sum(wins), len(wins))
+        lines.append(f"| {task} | {dist} | {rule} | {horizon} | {span} | {len(wins)} | {sum(wins) / len(wins):.2f} "
+                     f"| [{ci[0]:.2f}, {ci[1]:.2f}] |")
+    for (task, dist, rule, horizon), n in sorted(never.items()):
+        lines.append(f"| {task} | {dist} | {rule} | {horizon} | never acted | {n} | – | – |")
+    return "\n".join(lines) + "\n"
+
+
 def load_rows(directory: str | Path) -> tuple[list[EpisodeRow], list[CalibrationRow]]:
     """A benchmark folder's episode rows (one per cell and seed) and calibration rows."""
     directory = Path(directory)
@@ -190,7 +233,12 @@ def report_markdown(rows: list[EpisodeRow], calibrations: list[CalibrationRow], 
         header.append(f"- C_att{rule} {k.task}/{k.disturbance}/T_avg {k.target_avg_horizon} "
                       f"({_run_name(k.checkpoint)}): {cal.c_att:.4g}, calibration mean T_a "
                       f"{cal.mean_exec_horizon:.2f}{'' if cal.converged else ' (NOT converged)'}")
-    return "\n".join(header) + "\n\n" + markdown_table(summaries, differences(summaries))
+    text = "\n".join(header) + "\n\n" + markdown_table(summaries, differences(summaries))
+    delays = delay_table(rows)
+    if delays:
+        text += ("\nSuccess by reaction delay, the steps executed blind after a disturbance first shows "
+                 "(observational):\n\n" + delays)
+    return text
 
 
 def calibration_rule(name: str) -> bool:

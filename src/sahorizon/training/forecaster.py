@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -23,6 +22,7 @@ import numpy as np
 import torch
 from scipy.stats import spearmanr
 
+from sahorizon.progress import Progress
 from sahorizon.attention.features import FeatureConfig, FeatureMap
 from sahorizon.attention.forecaster import Forecaster, ForecasterConfig
 from sahorizon.attention.labels import default_label_path, expert_label_path, read_labels
@@ -99,7 +99,7 @@ def loop_config(cfg: ForecasterTrainConfig) -> LoopConfig:
 
 
 def train_forecaster(cfg: ForecasterTrainConfig, resume: bool = False,
-                     progress: Callable[[int, float], None] | None = None) -> tuple[Forecaster, dict[str, float]]:
+                     progress: Progress | None = None) -> tuple[Forecaster, dict[str, float]]:
     out = Path(cfg.out)
     state = out / "state"
     if state.exists() and not resume:
@@ -162,12 +162,8 @@ def train_forecaster(cfg: ForecasterTrainConfig, resume: bool = False,
             model.save(out)
         return row
 
-    def every_25(step: int, total: int, value: float) -> None:
-        if progress is not None and (step - 1) % 25 == 0:
-            progress(step - 1, value)
-
     torch.set_num_threads(cfg.threads)
-    loop.run(every_25, evaluate=validate, state_info=lambda: {"best": best, "config": cfg.to_dict()})
+    loop.run(progress, evaluate=validate, every=25, state_info=lambda: {"best": best, "config": cfg.to_dict()})
     summary = {"valid_spearman": best.get("valid_spearman", float("nan")), "valid_loss": best["valid_loss"],
                "best_step": best.get("step", 0), "train_windows": len(train.x), "valid_windows": len(valid.x),
                "pred_horizon": horizon}

@@ -68,6 +68,7 @@ from diffusers.training_utils import EMAModel
 from torch import nn
 from torch.optim.lr_scheduler import LambdaLR
 
+from sahorizon.progress import Progress, emit
 from sahorizon.config import did_you_mean
 from sahorizon.training.state import load_train_state, save_train_state
 
@@ -277,10 +278,13 @@ class TrainLoop:
             save_train_state(self.state_dir, self.model, self._average.module(), self.optimizer, self.generator,
                              {"step": self.step, "loss": self.last_loss, **(info or {})})
 
-    def run(self, progress: Callable[[int, int, float], None] | None = None, evaluate: EvalFn | None = None,
-            state_info: Callable[[], dict[str, Any]] | None = None) -> LoopResult:
-        """Train up to ``config.steps``. ``progress(step, total, loss)`` follows every step;
-        ``state_info()`` adds the trainer's entries (JSON) to every state saved."""
+    def run(self, progress: Progress | None = None, evaluate: EvalFn | None = None,
+            state_info: Callable[[], dict[str, Any]] | None = None, every: int = 1, offset: int = 0,
+            total: int | None = None) -> LoopResult:
+        """Train up to ``config.steps``. ``progress`` gets a ``train`` event (steps done, loss) after the
+        first step, every ``every`` steps and after the last; ``offset``/``total`` place this run in a
+        longer one (cross-fitted folds). ``state_info()`` adds the trainer's entries (JSON) to every
+        state saved."""
         cfg, opt = self.config, self.optimizer
         for group in opt.param_groups:
             group["initial_lr"] = cfg.lr  # LambdaLR's base; a resumed state may not name it
@@ -312,8 +316,8 @@ class TrainLoop:
                     self.last_loss = float(loss.detach())
                     mid_step = False  # a Ctrl-C held until here leaves a finished step to save
                 window.append(self.last_loss)
-                if progress is not None:
-                    progress(self.step, cfg.steps, self.last_loss)
+                if (self.step - 1) % every == 0 or self.step == cfg.steps:
+                    emit(progress, "train", offset + self.step, total or cfg.steps, f"loss {self.last_loss:.4g}", "step")
                 if cfg.log_every and self.step % cfg.log_every == 0:
                     now = time.perf_counter()  # the mean loss since the last row (fewer steps after a resume)
                     write({"step": self.step, "loss": sum(window) / len(window), "lr": lr,

@@ -19,13 +19,13 @@ from __future__ import annotations
 
 import json
 import shutil
-from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
 import torch
 
+from sahorizon.progress import Progress
 from sahorizon.data.dataset import SequenceDataset, fit_normalizer
 from sahorizon.data.hdf5 import DemoFile
 from sahorizon.evaluation.evaluate import SELECTION_SEED_START, EvalConfig, evaluate
@@ -115,10 +115,10 @@ def _copy_checkpoint(src: Path, dst: Path) -> None:
 
 
 def train_policy(cfg: TrainConfig, resume: bool = False,
-                 progress: Callable[[int, int, float], None] | None = None) -> TrainResult:
+                 progress: Progress | None = None) -> TrainResult:
     """Train (or continue with ``resume``) the run in ``cfg.out``.
 
-    ``progress(step, total, loss)`` is called after every step. On KeyboardInterrupt the state
+    ``progress`` gets a ``train`` event after every step. On KeyboardInterrupt the state
     is saved before re-raising, so ``resume`` continues exactly where it stopped.
     """
     torch.set_num_threads(cfg.threads)
@@ -168,7 +168,7 @@ def train_policy(cfg: TrainConfig, resume: bool = False,
         save_policy(averaged, ckpt)
         ecfg = EvalConfig(ckpt, task, cfg.exec_horizon or preset.exec_horizon, episodes=cfg.eval_episodes,
                           seed_start=SELECTION_SEED_START, workers=cfg.eval_workers, threads=1)
-        summary, _ = evaluate(ecfg, out / "evals" / f"step_{at:06d}.jsonl")
+        summary, _ = evaluate(ecfg, out / "evals" / f"step_{at:06d}.jsonl", progress)
         best.append({"step": at, "success_rate": summary.success_rate})
         best.sort(key=lambda r: (-r["success_rate"], -r["step"]))  # ties: the later, better-trained
         for dropped in best[cfg.keep_best:]:

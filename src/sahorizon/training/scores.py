@@ -28,13 +28,14 @@ folds are in the same units. ``crossfit.json`` maps each demo to its fold.
 from __future__ import annotations
 
 import json
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from sahorizon.progress import Progress
 from sahorizon.attention.estimator import (
     EstimatorConfig,
     FitReport,
@@ -57,10 +58,11 @@ def fit_estimator(
     config: EstimatorConfig | None = None,
     seed: int = 0,
     valid: np.ndarray | None = None,
-    progress: Callable[[int, float], None] | None = None,
+    progress: Progress | None = None,
     state_dir: str | Path | None = None,
     save_every: int = 500,
     normalizer: MinMaxNormalizer | None = None,
+    progress_span: tuple[int, int] | None = None,
 ) -> SpatialAttentionEstimator:
     """Train a score model on pairs ``obs`` ``(N, D_o)``, ``actions`` ``(N, D_a)`` (raw units).
 
@@ -68,7 +70,8 @@ def fit_estimator(
     rows of held-out *episodes*; by default a random ``valid_fraction`` of rows). The final
     estimator keeps the EMA weights (the loop's ``ema="score"``, the score model's own average,
     and ``schedule="warmup-cosine"``: the numbers of the former ``SpatialAttentionEstimator.fit``).
-    ``progress(step, loss)`` is called every 50 steps (0-based ``step``) and after the last.
+    ``progress`` gets a ``train`` event after step 1, every 50 steps and after the last;
+    ``progress_span`` ``(offset, total)`` places this fit's steps in a longer run (cross-fitted folds).
     With ``state_dir``, the training state is saved there every ``save_every`` steps (and on
     Ctrl-C) and a later call with the same arguments resumes from it exactly. ``normalizer``
     (fitted elsewhere, with ``obs`` and ``action`` parts) replaces the one fitted on the
@@ -120,12 +123,9 @@ def fit_estimator(
         if any(info.get(k) != v for k, v in identity.items()):
             raise ValueError(f"{state_dir}: saved training state is of another fit (config, seed or data differ)")
 
-    def every_50(step: int, total: int, value: float) -> None:
-        if progress is not None and ((step - 1) % 50 == 0 or step == total):
-            progress(step - 1, value)
-
     with torch_threads(config.threads):
-        loop.run(every_50, state_info=lambda: identity)
+        offset, total = progress_span or (0, None)
+        loop.run(progress, state_info=lambda: identity, every=50, offset=offset, total=total)
     report = FitReport(train_rows=int((~valid).sum()), valid_rows=int(valid.sum()), final_loss=loop.last_loss)
     return SpatialAttentionEstimator.from_training(loop.averaged, normalizer, config, report,
                                                    obs[valid], actions[valid], seed)
@@ -174,7 +174,7 @@ def _with_floors(cfg: EstimatorConfig, features: FeatureMap) -> EstimatorConfig:
 
 
 def train_scores(cfg: ScoreTrainConfig, resume: bool = False,
-                 progress: Callable[[int, float], None] | None = None) -> ScoreModel | CrossFitScores:
+                 progress: Progress | None = None) -> ScoreModel | CrossFitScores:
     """Train one score model, or ``cfg.folds`` cross-fitted ones (then ``progress`` counts all folds' steps)."""
     if cfg.folds > 1:
         return _train_crossfit(cfg, resume, progress)
@@ -200,7 +200,7 @@ def train_scores(cfg: ScoreTrainConfig, resume: bool = False,
 
 
 def _train_crossfit(cfg: ScoreTrainConfig, resume: bool,
-                    progress: Callable[[int, float], None] | None) -> CrossFitScores:
+                    progress: Progress | None) -> CrossFitScores:
     out = Path(cfg.out)
     if (out / CROSSFIT_FILE).exists() and not resume:
         raise FileExistsError(f"{out} already holds cross-fitted score models; pass --resume or choose another --out")
@@ -234,9 +234,9 @@ def _train_crossfit(cfg: ScoreTrainConfig, resume: bool,
         else:
             fold_dir.mkdir(parents=True, exist_ok=True)
             offset = k * fold_cfg.steps
-            step_progress = None if progress is None else (lambda step, loss, o=offset: progress(o + step, loss))
-            estimator = fit_estimator(x, c, config=fold_cfg, seed=cfg.seed + k, valid=owner == k,
-                                      progress=step_progress, state_dir=fold_dir / "state", normalizer=normalizer)
+            estimator = fit_estimator(x, c, config=fold_cfg, seed=cfg.seed + k, valid=owner == k, progress=progress,
+                                      state_dir=fold_dir / "state", normalizer=normalizer,
+                                      progress_span=(offset, cfg.folds * fold_cfg.steps))
             info = {"data": str(cfg.data), "extra_data": list(cfg.extra_data), "task": task, "fold": k,
                     "folds": cfg.folds, "train_demos": len(everything) - int(sum(v == k for v in fold_of.values())),
                     "heldout_demos": int(sum(v == k for v in fold_of.values())), "seed": cfg.seed + k}

@@ -1,0 +1,44 @@
+"""Rewrite every ``<!-- report results/<name> -->`` block of README.md with what
+``sahorizon report results/<name>`` prints (tests/test_readme.py checks they agree).
+
+    .venv/bin/python benchmarks/readme_tables.py [--check]
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+from pathlib import Path
+
+from sahorizon.evaluation.report import load_rows, report_markdown
+
+ROOT = Path(__file__).resolve().parents[1]
+BLOCK = re.compile(r"(<!-- report (results/[\w.-]+) -->\n)(.*?)(<!-- /report -->)", re.S)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--check", action="store_true", help="only say which blocks differ (exit 1 if any)")
+    args = ap.parse_args()
+    readme = ROOT / "README.md"
+    text = readme.read_text()
+    stale = []
+
+    def fill(m: re.Match) -> str:
+        rows, calibrations = load_rows(ROOT / m.group(2))
+        table = report_markdown(rows, calibrations)
+        if table != m.group(3):
+            stale.append(m.group(2))
+        return m.group(1) + table + m.group(4)
+
+    new = BLOCK.sub(fill, text)
+    if args.check:
+        print("\n".join(f"differs: {s}" for s in stale) or "README tables match their rows")
+        sys.exit(1 if stale else 0)
+    readme.write_text(new)
+    print(f"rewrote {len(stale)} block(s): {', '.join(stale) or 'none changed'}")
+
+
+if __name__ == "__main__":
+    main()
