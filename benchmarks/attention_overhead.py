@@ -39,9 +39,9 @@ def main() -> None:
     from sahorizon.attention.features import FeatureMap
     from sahorizon.attention.forecaster import Forecaster, ForecasterConfig
     from sahorizon.data.normalizer import MinMaxNormalizer
-    from sahorizon.rules import SAHorizon
     from sahorizon.policies import DiffusionPolicy
     from sahorizon.policies.diffusion import DiffusionPolicyConfig
+    from sahorizon.rules import SAHorizon
 
     dims = {"object": 10, "robot0_eef_pos": 3, "robot0_eef_quat": 4, "robot0_gripper_qpos": 2}
     rng = np.random.default_rng(0)

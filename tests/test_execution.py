@@ -10,9 +10,9 @@ from sahorizon.data.normalizer import MinMaxNormalizer
 from sahorizon.execution import ChunkExecutor
 from sahorizon.policies import DiffusionPolicy
 from sahorizon.policies.base import SamplingTrace
-from sahorizon.rules import FixedHorizon, HorizonDecision
 from sahorizon.policies.diffusion import DiffusionPolicyConfig
 from sahorizon.policies.unet import UNetConfig
+from sahorizon.rules import FixedHorizon, HorizonDecision
 
 DIMS = {"object": 10, "robot0_eef_pos": 3, "robot0_eef_quat": 4, "robot0_gripper_qpos": 2}
 T_H = 8

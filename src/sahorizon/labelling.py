@@ -19,13 +19,11 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from sahorizon.config import did_you_mean
+from sahorizon.progress import Progress
 from sahorizon.tasks import TASKS
 
 if TYPE_CHECKING:
     from sahorizon.attention.labels import LabelOptions
-
-Progress = Callable[[int, int], None]  # (demos done, demos in the file)
-
 
 @dataclass(frozen=True)
 class LabelRequest:
@@ -45,7 +43,6 @@ class LabelSource:
 
     name: str
     summary: str  # for --help
-    progress_desc: str  # the progress bar's label
     write: Callable[[LabelRequest, Progress | None], Path]
 
 
@@ -79,11 +76,11 @@ def _expert(request: LabelRequest, progress: Progress | None) -> Path:
 _TRUTH = ", ".join(name for name, spec in TASKS.items() if spec.expert_truth)
 
 LABEL_SOURCES: dict[str, LabelSource] = {
-    "scores": LabelSource("scores", "the estimator (the paper's isotropic SA)", "label", _estimator),
+    "scores": LabelSource("scores", "the estimator (the paper's isotropic SA)", _estimator),
     "object": LabelSource("object", "the estimator's SA for a disturbance that moves the object (Σ = J Jᵀ, issue D "
-                          "variant b; default file <stem>.sa.object.hdf5)", "object-direction SA", _object),
+                          "variant b; default file <stem>.sa.object.hdf5)", _object),
     "expert": LabelSource("expert", f"the scripted expert's ground truth in the score model's space ({_TRUTH})",
-                          "replay expert", _expert),
+                          _expert),
 }
 
 

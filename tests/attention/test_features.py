@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from sahorizon.attention.features import FeatureConfig, FeatureMap, action_windows, key_layout
-from scipy.spatial.transform import Rotation
 
 DIMS = {"object": 10, "robot0_eef_pos": 3, "robot0_eef_quat": 4, "robot0_gripper_qpos": 2}
 

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from sahorizon.evaluation.calibrate import CalibrationConfig
-from sahorizon.rules.threshold import bisect_threshold
 from sahorizon.horizon import sa_horizon
+from sahorizon.rules.threshold import bisect_threshold
 
 
 def _measure(profiles):

@@ -11,7 +11,6 @@ from sahorizon.policies import DiffusionPolicy, DiffusionPolicyConfig, UNetConfi
 
 from .conftest import OBS_DIMS, fit_normalizer, gen, random_batch, random_obs, tiny_config, tiny_diffusion
 
-
 # ---------------------------------------------------------------------- config
 
 

@@ -13,6 +13,7 @@ from sahorizon.rules import RULES, HorizonDecision, RuleSpec, get_rule, rule_fro
 
 from .helpers import DIMS, T_H, make_forecaster
 
+
 @pytest.fixture(scope="module")
 def forecaster_dir(tmp_path_factory):
     return make_forecaster(tmp_path_factory.mktemp("forecaster") / "f")

@@ -22,7 +22,6 @@ normalised, floored features, where dimensions are commensurable.
 from __future__ import annotations
 
 import json
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -35,6 +34,7 @@ from sahorizon.attention.estimator import SpatialAttentionEstimator
 from sahorizon.attention.features import FeatureMap, action_windows
 from sahorizon.data.hdf5 import DemoFile, Episode
 from sahorizon.data.rotation import actions_to_rot6d
+from sahorizon.progress import Progress, emit
 from sahorizon.timeline import obs_index_matrix
 
 FEATURES_FILE = "features.json"
@@ -160,8 +160,9 @@ class LabelOptions:
 
 def label_demos(data: str | Path, scores: str | Path, out: str | Path | None = None,
                 options: LabelOptions | None = None, policy: Any = None,
-                progress: Callable[[int, int], None] | None = None) -> Path:
-    """Label every demo of ``data`` with SA from the score model in ``scores``; returns the file.
+                progress: Progress | None = None) -> Path:
+    """Label every demo of ``data`` with SA from the score model in ``scores``; returns the file
+    (a ``label`` progress event per demo).
 
     ``policy`` (a ``ChunkPolicy``) is needed for ``expectation="policy"``.
     """
@@ -181,8 +182,7 @@ def label_demos(data: str | Path, scores: str | Path, out: str | Path | None = N
                 labels[name] = _attention(model, x, c, options.norm)
             else:
                 labels[name] = _policy_attention(model, policy, episode, x, options)
-            if progress is not None:
-                progress(i + 1, len(names))
+            emit(progress, "label", i + 1, len(names), unit="demo")
     attrs = {"source": Path(data).name, "scores": str(scores), "label_sigma": models.estimator.label_sigma,
              "crossfit_folds": len(models.models) if isinstance(models, CrossFitScores) else 1,
              "norm": options.norm, "expectation": options.expectation, "space": "normalized",

@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated
 
 import typer
-from tqdm import tqdm
 
 from sahorizon.labelling import LABEL_SOURCES, LabelRequest, get_label_source
+from sahorizon.progress import ProgressBars
 
 app = typer.Typer(help="Spatial Attention labels for demonstrations: write, plot, diagnose, replay.",
                   no_args_is_help=True, add_completion=False)
@@ -37,25 +36,13 @@ def label(
     except ValueError as err:
         raise typer.BadParameter(str(err)) from None
     request = LabelRequest(data, scores, out, options, policy)
-    _write_with_bar(spec.progress_desc, lambda progress: spec.write(request, progress))
-
-
-def _write_with_bar(desc: str, write: Callable[[Callable[[int, int], None]], Path]) -> None:
-    """Run ``write(progress)`` under a per-demo progress bar; known errors exit 2 with their message."""
-    bar = tqdm(desc=desc, unit="demo")
     try:
-        path = write(lambda done, total: _advance(bar, done, total))
+        with ProgressBars() as bars:
+            path = spec.write(request, bars)
     except (FileNotFoundError, KeyError, ValueError) as err:
         typer.echo(f"error: {err}", err=True)
         raise typer.Exit(2) from None
-    finally:
-        bar.close()
     typer.echo(f"wrote {path}")
-
-
-def _advance(bar: tqdm, done: int, total: int) -> None:
-    bar.total = total
-    bar.update(done - bar.n)
 
 
 @app.command("plot")

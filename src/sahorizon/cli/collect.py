@@ -6,8 +6,8 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from tqdm import tqdm
 
+from sahorizon.progress import ProgressBars
 from sahorizon.tasks import TASKS
 
 
@@ -31,17 +31,8 @@ def collect(
         cfg = CollectConfig(task, episodes, out, seed, workers, max_attempts, valid_fraction)
     except (KeyError, ValueError) as err:
         raise typer.BadParameter(str(err)) from None
-    bar = tqdm(total=episodes, desc=f"collect {task}", unit="demo")
-
-    def progress(demos: int, attempts: int, failures: int) -> None:
-        bar.n = demos
-        bar.set_postfix(attempts=attempts, failed=failures, refresh=False)
-        bar.refresh()
-
-    try:
-        summary = run_collect(cfg, progress)
-    finally:
-        bar.close()
+    with ProgressBars() as bars:
+        summary = run_collect(cfg, bars)
     if summary.resumed_from_seed is not None:
         typer.echo(f"resumed at seed {summary.resumed_from_seed}")
     rate = f"{summary.success_rate:.1%}" if summary.attempts else "n/a"

@@ -304,9 +304,9 @@ def _per_episode_job(args: tuple[EpisodeSpec, CalibrationConfig, int]) -> Episod
 
 def run_benchmark(cfg: BenchmarkConfig, progress: Progress | None = None) -> Path:
     """Calibrate, run every missing episode, then write the tables and plots; returns ``out``."""
-    from sahorizon.evaluation.report import write_report
-
     import yaml
+
+    from sahorizon.evaluation.report import write_report
 
     check_inputs(cfg)
     out = Path(cfg.out)

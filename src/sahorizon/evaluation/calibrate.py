@@ -28,8 +28,8 @@ from typing import Any
 import numpy as np
 
 from sahorizon.evaluation.jobs import EpisodeSpec, run_specs
-from sahorizon.progress import Progress, emit
 from sahorizon.evaluation.results import Calibration, EpisodeRow
+from sahorizon.progress import Progress, emit
 from sahorizon.rules.threshold import Measure, bisect_threshold
 
 CALIBRATION_SEED_START = 300_000

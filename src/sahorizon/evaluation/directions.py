@@ -17,7 +17,6 @@ metre; like all SA, the scale is absorbed by C_att.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +25,7 @@ import torch
 from sahorizon.data.hdf5 import DemoFile, Episode
 from sahorizon.envs.disturbance import displaced_state
 from sahorizon.envs.robosuite_env import RobosuiteEnv
+from sahorizon.progress import Progress, emit
 
 
 def _features_at(env: RobosuiteEnv, states: np.ndarray, keys: tuple[str, ...]) -> dict[str, np.ndarray]:
@@ -59,7 +59,7 @@ def object_attention(model, episode: Episode, jacobian: np.ndarray) -> np.ndarra
 
 
 def object_labels(data: str | Path, scores: str | Path, out: str | Path,
-                  progress: Callable[[int, int], None] | None = None) -> Path:
+                  progress: Progress | None = None) -> Path:
     """Label every demo of ``data`` with ``Att_obj`` from the score model(s) in ``scores``."""
     from sahorizon.attention.labels import load_scores, write_labels
     from sahorizon.envs.robosuite_env import EnvConfig
@@ -74,8 +74,7 @@ def object_labels(data: str | Path, scores: str | Path, out: str | Path,
                 episode = f.load(name)
                 model = models.for_demo(name)
                 labels[name] = object_attention(model, episode, displacement_jacobian(env, episode, model))
-                if progress is not None:
-                    progress(i + 1, len(names))
+                emit(progress, "object-direction SA", i + 1, len(names), unit="demo")
         finally:
             env.close()
     attrs = {"source": Path(data).name, "scores": str(scores), "label_sigma": models.estimator.label_sigma,

@@ -18,6 +18,7 @@ from sahorizon.evaluation.results import EpisodeRow
 from sahorizon.paths import project_path
 from sahorizon.rules import RuleSpec
 
+
 @dataclass(frozen=True)
 class EpisodeSpec:
     """One episode: the horizon rule is a typed spec from :data:`sahorizon.rules.RULES`."""

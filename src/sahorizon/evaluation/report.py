@@ -21,6 +21,7 @@ import numpy as np
 from sahorizon.evaluation.evaluate import wilson_interval
 from sahorizon.evaluation.results import CalibrationRow, EpisodeRow, calibration_log, episode_log, unique
 from sahorizon.execution import ChunkRecord
+from sahorizon.rules import RULES
 
 
 @dataclass
@@ -242,8 +243,7 @@ def report_markdown(rows: list[EpisodeRow], calibrations: list[CalibrationRow], 
 
 
 def calibration_rule(name: str) -> bool:
-    from sahorizon.rules import RULES
-
+    """Whether rows of rule ``name`` were calibrated (a rule no longer registered counts as not)."""
     spec = RULES.get(name)
     return spec is not None and spec.calibration == "threshold"
 

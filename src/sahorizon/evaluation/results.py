@@ -56,9 +56,23 @@ def _known(cls: type, data: Mapping[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in data.items() if k in names}
 
 
+class _Key:
+    """What the key types share: a JSON dict, its canonical string (for lookups), and the inverse."""
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    def key(self) -> str:
+        return json.dumps(self.to_dict(), sort_keys=True)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> Any:
+        return cls(**_known(cls, data))
+
+
 # ------------------------------------------------------------------ episodes
 @dataclass(frozen=True)
-class CellKey:
+class CellKey(_Key):
     """One benchmark table cell before seeds: ``horizon`` is T_a for fixed, T_avg for adaptive rules."""
 
     task: str
@@ -74,23 +88,13 @@ class CellKey:
         object.__setattr__(self, "horizon", int(self.horizon))
         object.__setattr__(self, "disturbance_config", dict(self.disturbance_config))
 
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
-
-    def key(self) -> str:
-        return json.dumps(self.to_dict(), sort_keys=True)
-
-    def __hash__(self) -> int:
+    def __hash__(self) -> int:  # disturbance_config is a dict
         return hash(self.key())
 
     @property
     def label(self) -> str:
         """The rule as tables name it: ``sa``, or ``sa (per-episode)`` for the paper's protocol."""
         return self.rule if self.protocol == "global" else f"{self.rule} ({self.protocol})"
-
-    @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> CellKey:
-        return cls(**_known(cls, data))
 
 
 @dataclass
@@ -155,7 +159,7 @@ class EpisodeRow(EpisodeResult):
 
 # ------------------------------------------------------------------ calibrations
 @dataclass(frozen=True)
-class CalibrationKey:
+class CalibrationKey(_Key):
     """What one C_att is calibrated for; the matched rules of a key share its calibration."""
 
     task: str
@@ -168,16 +172,6 @@ class CalibrationKey:
         object.__setattr__(self, "checkpoint", project_path(self.checkpoint))
         t = self.target_avg_horizon
         object.__setattr__(self, "target_avg_horizon", int(t) if float(t).is_integer() else float(t))
-
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
-
-    def key(self) -> str:
-        return json.dumps(self.to_dict(), sort_keys=True)
-
-    @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> CalibrationKey:
-        return cls(**_known(cls, data))
 
 
 @dataclass

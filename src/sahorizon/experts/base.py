@@ -203,6 +203,7 @@ class Expert:
     """
 
     task: str = ""
+    approach_height: float = 0.08  # m above the grasp point where the approach ends (approach_and_grasp)
 
     def __init__(self, noise: ExpertNoise | None = None):
         self.noise = noise or ExpertNoise()
@@ -243,6 +244,22 @@ class Expert:
         self.target = goal
         self._target_weight, self._target_noise = w_goal, noise_goal
         return out
+
+    def approach_and_grasp(self, grasp: np.ndarray, rot: Rotation, rng: np.random.Generator
+                           ) -> Iterator[list[np.ndarray]]:
+        """Transit to above ``grasp``, descend slowly onto it and close the gripper (Lift, Can).
+
+        ``grasp`` holds the object's observed position plus the grasp and contact offsets, whose
+        spreads (and the approach height's, uniform over 5 cm) go to :attr:`trace`.
+        """
+        n = self.noise
+        grasp_noise = {"grasp_offset": np.r_[n.grasp_offset_std, n.grasp_offset_std, 0.0],
+                       "contact_offset": np.full(3, n.contact_pos_std)}
+        approach_noise = grasp_noise | {"approach_height": np.r_[0.0, 0.0, 0.05 / np.sqrt(12)]}
+        yield self.move(Pose(grasp + [0, 0, self.approach_height + rng.uniform(-0.02, 0.03)], rot),
+                        GRIPPER_OPEN, "transit", follows_object=True, goal_noise=approach_noise)
+        yield self.move(Pose(grasp, rot), GRIPPER_OPEN, "contact", follows_object=True, goal_noise=grasp_noise)
+        yield self.grip(GRIPPER_CLOSED, steps=int(rng.integers(8, 12)))
 
     def grip(self, gripper: float, steps: int = 10) -> list[np.ndarray]:
         out = self.motion.hold(self.target, gripper, steps)

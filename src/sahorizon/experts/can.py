@@ -24,14 +24,7 @@ class CanExpert(Expert):
         yaw = gripper_yaw(self.target.rot) + rng.normal(0.0, 4 * n.grasp_yaw_std)
         rot = top_down(yaw)
         grasp = can_pos + np.r_[rng.normal(0.0, n.grasp_offset_std, 2), 0.01] + self.motion.contact_offset()
-        # the random offsets of the grasp point around the can, and the approach height's (for the trace)
-        grasp_noise = {"grasp_offset": np.r_[n.grasp_offset_std, n.grasp_offset_std, 0.0],
-                       "contact_offset": np.full(3, n.contact_pos_std)}
-        approach_noise = grasp_noise | {"approach_height": np.r_[0.0, 0.0, 0.05 / np.sqrt(12)]}
-        yield self.move(Pose(grasp + [0, 0, self.approach_height + rng.uniform(-0.02, 0.03)], rot),
-                        GRIPPER_OPEN, "transit", follows_object=True, goal_noise=approach_noise)
-        yield self.move(Pose(grasp, rot), GRIPPER_OPEN, "contact", follows_object=True, goal_noise=grasp_noise)
-        yield self.grip(GRIPPER_CLOSED, steps=int(rng.integers(8, 12)))
+        yield from self.approach_and_grasp(grasp, rot, rng)
         up = Pose(np.r_[grasp[:2] + rng.normal(0, 0.01, 2), self.carry_height + rng.uniform(-0.02, 0.03)], rot)
         yield self.move(up, GRIPPER_CLOSED, "transit", via=False)
 

@@ -9,7 +9,7 @@ episodes in flight).
 from __future__ import annotations
 
 import multiprocessing as mp
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -17,6 +17,7 @@ from sahorizon.data.hdf5 import DemoWriter
 from sahorizon.envs.robosuite_env import EnvConfig, RobosuiteEnv
 from sahorizon.experts import get_expert
 from sahorizon.experts.rollout import ExpertResult, run_expert
+from sahorizon.progress import Progress, emit
 
 
 @dataclass(frozen=True)
@@ -90,10 +91,10 @@ def _results(cfg: CollectConfig, seeds: range) -> Iterator[ExpertResult]:
         pool.join()
 
 
-def collect(cfg: CollectConfig, progress: Callable[[int, int, int], None] | None = None) -> CollectSummary:
+def collect(cfg: CollectConfig, progress: Progress | None = None) -> CollectSummary:
     """Fill ``cfg.out`` up to ``cfg.episodes`` successful demonstrations.
 
-    ``progress(demos_in_file, attempts, failures)`` is called after every attempt.
+    ``progress`` gets a ``collect <task>`` event (demos in the file) after every attempt.
     """
     env = RobosuiteEnv(EnvConfig(cfg.task))
     env_args = env.env_args()
@@ -103,8 +104,7 @@ def collect(cfg: CollectConfig, progress: Callable[[int, int, int], None] | None
         start = max(seeds_done) + 1 if seeds_done else cfg.seed
         summary = CollectSummary(cfg.out, writer.num_demos, 0, 0,
                                  resumed_from_seed=start if seeds_done else None)
-        if progress:
-            progress(writer.num_demos, 0, 0)
+        emit(progress, f"collect {cfg.task}", writer.num_demos, cfg.episodes, unit="demo")
         need = cfg.episodes - writer.num_demos
         if need <= 0:
             return summary
@@ -116,8 +116,8 @@ def collect(cfg: CollectConfig, progress: Callable[[int, int, int], None] | None
             else:
                 summary.failed_seeds.append(result.seed)
             summary.demos = writer.num_demos
-            if progress:
-                progress(summary.demos, summary.attempts, len(summary.failed_seeds))
+            emit(progress, f"collect {cfg.task}", summary.demos, cfg.episodes,
+                 f"attempts {summary.attempts}, failed {len(summary.failed_seeds)}", unit="demo")
             if summary.written >= need:
                 break
     return summary

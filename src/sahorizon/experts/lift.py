@@ -7,7 +7,7 @@ from collections.abc import Iterator
 import numpy as np
 
 from sahorizon.envs.robosuite_env import RobosuiteEnv
-from sahorizon.experts.base import (GRIPPER_CLOSED, GRIPPER_OPEN, Expert, Pose, body_pose,
+from sahorizon.experts.base import (GRIPPER_CLOSED, Expert, Pose, body_pose,
                                     gripper_yaw, top_down, wrap_yaw)
 
 
@@ -25,14 +25,7 @@ class LiftExpert(Expert):
         offset = np.r_[rng.normal(0.0, n.grasp_offset_std, 2), 0.0]
         grasp = cube_pos + offset + np.array([0.0, 0.0, 0.002]) + self.motion.contact_offset()
         rot = top_down(yaw)
-        # the random offsets of the grasp point around the cube, and the approach height's (for the trace)
-        grasp_noise = {"grasp_offset": np.r_[n.grasp_offset_std, n.grasp_offset_std, 0.0],
-                       "contact_offset": np.full(3, n.contact_pos_std)}
-        approach_noise = grasp_noise | {"approach_height": np.r_[0.0, 0.0, 0.05 / np.sqrt(12)]}
-        yield self.move(Pose(grasp + [0, 0, self.approach_height + rng.uniform(-0.02, 0.03)], rot),
-                        GRIPPER_OPEN, "transit", follows_object=True, goal_noise=approach_noise)
-        yield self.move(Pose(grasp, rot), GRIPPER_OPEN, "contact", follows_object=True, goal_noise=grasp_noise)
-        yield self.grip(GRIPPER_CLOSED, steps=int(rng.integers(8, 12)))
+        yield from self.approach_and_grasp(grasp, rot, rng)
         lift = Pose(grasp + [rng.normal(0, 0.02), rng.normal(0, 0.02), self.lift_height], rot)
         yield self.move(lift, GRIPPER_CLOSED, "transit", via=False)
         yield self.grip(GRIPPER_CLOSED, steps=20)

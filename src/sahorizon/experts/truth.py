@@ -20,7 +20,6 @@ equal the recorded ones, otherwise the demo was not made by this expert and this
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -30,6 +29,7 @@ from sahorizon.envs.robosuite_env import RobosuiteEnv
 from sahorizon.experts import get_expert
 from sahorizon.experts.base import TraceStep
 from sahorizon.experts.rollout import run_expert
+from sahorizon.progress import Progress, emit
 from sahorizon.tasks import TASKS
 
 # experts whose plans declare what follows the object (the task table's expert_truth)
@@ -61,8 +61,9 @@ def true_attention(trace: list[TraceStep], scale: np.ndarray, min_std: float = 1
 
 def expert_labels(data: str | Path, scores: str | Path, out: str | Path | None = None, norm: str = "squared",
                   demos: list[str] | None = None,
-                  progress: Callable[[int, int], None] | None = None) -> tuple[Path, dict[str, list[TraceStep]]]:
-    """Ground-truth SA labels for ``data``'s demos in ``scores``' normalised space, as a label sidecar.
+                  progress: Progress | None = None) -> tuple[Path, dict[str, list[TraceStep]]]:
+    """Ground-truth SA labels for ``data``'s demos in ``scores``' normalised space, as a label sidecar
+    (a ``replay expert`` progress event per demo).
 
     Returns the file and the traces (for per-phase diagnostics). ``demos``: a subset (default all).
     """
@@ -86,8 +87,7 @@ def expert_labels(data: str | Path, scores: str | Path, out: str | Path | None =
                 traces[name] = replay_trace(env, f.load(name), f"{data}: data/{name}")
                 att = true_attention(traces[name], scale)
                 labels[name] = att if norm == "squared" else np.sqrt(att)
-                if progress is not None:
-                    progress(i + 1, len(names))
+                emit(progress, "replay expert", i + 1, len(names), unit="demo")
         finally:
             env.close()
     attrs = {"source": Path(data).name, "scores": str(scores), "label_sigma": float("nan"), "norm": norm,

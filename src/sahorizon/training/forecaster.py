@@ -22,13 +22,13 @@ import numpy as np
 import torch
 from scipy.stats import spearmanr
 
-from sahorizon.progress import Progress
 from sahorizon.attention.features import FeatureConfig, FeatureMap
 from sahorizon.attention.forecaster import Forecaster, ForecasterConfig
 from sahorizon.attention.labels import default_label_path, expert_label_path, read_labels
 from sahorizon.data.hdf5 import DemoFile, Episode
 from sahorizon.data.normalizer import MinMaxNormalizer
 from sahorizon.data.rotation import actions_to_rot6d
+from sahorizon.progress import Progress
 from sahorizon.tasks import get_task
 from sahorizon.timeline import chunk_index_matrix
 from sahorizon.training.loop import LoopConfig, TrainLoop

@@ -68,8 +68,8 @@ from diffusers.training_utils import EMAModel
 from torch import nn
 from torch.optim.lr_scheduler import LambdaLR
 
-from sahorizon.progress import Progress, emit
 from sahorizon.config import did_you_mean
+from sahorizon.progress import Progress, emit
 from sahorizon.training.state import load_train_state, save_train_state
 
 

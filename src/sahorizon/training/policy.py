@@ -25,13 +25,13 @@ from typing import Any
 
 import torch
 
-from sahorizon.progress import Progress
 from sahorizon.data.dataset import SequenceDataset, fit_normalizer
 from sahorizon.data.hdf5 import DemoFile
 from sahorizon.evaluation.evaluate import SELECTION_SEED_START, EvalConfig, evaluate
 from sahorizon.policies import DiffusionPolicy, save_policy
 from sahorizon.policies.diffusion import DiffusionPolicyConfig
 from sahorizon.policies.unet import UNetConfig
+from sahorizon.progress import Progress
 from sahorizon.tasks import LOW_DIM_KEYS, get_task
 from sahorizon.training.loop import LoopConfig, TrainLoop
 

@@ -35,7 +35,6 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from sahorizon.progress import Progress
 from sahorizon.attention.estimator import (
     EstimatorConfig,
     FitReport,
@@ -48,6 +47,7 @@ from sahorizon.attention.labels import CROSSFIT_FILE, CrossFitScores, ScoreModel
 from sahorizon.attention.score import ScoreNet, ScoreNetConfig
 from sahorizon.data.hdf5 import DemoFile, Episode
 from sahorizon.data.normalizer import MinMaxNormalizer
+from sahorizon.progress import Progress
 from sahorizon.training.loop import LoopConfig, TrainLoop
 from sahorizon.training.state import STATE_JSON
 
