@@ -78,7 +78,8 @@ class ProgressBars:
         of = f"/{event.total}" if event.total is not None else ""
         pct = f" ({100 * event.done / event.total:.0f} %)" if event.total else ""
         status = f"  {event.status}" if event.status else ""
-        self.stream.write(f"{event.name}: {event.done}{of} {event.unit}{pct}{status}\n")
+        unit = f" {event.unit}" if event.unit else ""
+        self.stream.write(f"{event.name}: {event.done}{of}{unit}{pct}{status}\n")
         self.stream.flush()
 
     def close(self) -> None:

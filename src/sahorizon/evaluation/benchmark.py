@@ -264,7 +264,7 @@ def run_calibrations(cfg: BenchmarkConfig, progress: Progress | None = None) -> 
                  and c.c_att > 0]
         if known:  # same forecaster: start near a threshold already found (scaled by T_avg) rather than at 1
             cal_cfg = replace(cal_cfg, initial_c_att=known[-1].c_att * cell.horizon / known[-1].target_avg_horizon)
-        result = calibrate(_base_spec(cfg, cell, key.rule), cal_cfg, cfg.workers, cfg.threads, progress, "tries")
+        result = calibrate(_base_spec(cfg, cell, key.rule), cal_cfg, cfg.workers, cfg.threads, progress, "calibration tries")
         log.append(CalibrationRow(key, result))
         done[name_key] = (key, result)
         emit(progress, "calibrate", i + 1, len(wanted), f"{name}: C_att {result.c_att:.4g}", unit="cell")

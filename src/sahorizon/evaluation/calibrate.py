@@ -86,7 +86,7 @@ def calibrate(spec: EpisodeSpec, cfg: CalibrationConfig, workers: int = 1, threa
 
     def tried(c_att: float, mean: float) -> None:
         tries.append(1)
-        emit(progress, name, len(tries), None, f"C_att {c_att:.4g} -> mean T_a {mean:.2f}", unit="try")
+        emit(progress, name, len(tries), None, f"C_att {c_att:.4g} -> mean T_a {mean:.2f}", unit="")
 
     result, _ = _probe_then_bisect(measure, spec, cfg, tried)
     result.seeds = seeds

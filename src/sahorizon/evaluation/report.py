@@ -227,7 +227,9 @@ def report_markdown(rows: list[EpisodeRow], calibrations: list[CalibrationRow], 
         cal_seeds = sorted({s for c in calibrations for s in c.calibration.seeds})
         protocols = sorted({r.cell.protocol for r in rows if calibration_rule(r.cell.rule)} or {"global"})
         text += f"; calibration seeds {_seed_range(cal_seeds)} ({', '.join(protocols)} protocol)"
-    header = ([f"# Benchmark {title}", ""] if title else []) + [text + ".", ""]
+    header = ([f"# Benchmark {title}", ""] if title else []) + [text + "."]
+    if calibrations:
+        header.append("")
     for c in calibrations:
         k, cal = c.key, c.calibration
         rule = "" if k.rule == "sa" else f" [{k.rule}]"

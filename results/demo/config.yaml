@@ -1,0 +1,36 @@
+# the config of the last run that wrote these rows
+out: runs/demo/bench
+target_avg_horizon: 16
+episodes: 20
+seed_start: 100000
+rules:
+- fixed
+- sa
+rule_options: {}
+calibration:
+  tolerance: 0.5
+  max_iterations: 16
+  initial_c_att: null
+  episodes: 6
+  seed_start: 300000
+protocol: global
+gamma: 0.5
+t_min: 1
+pareto:
+  exec_horizons: []
+  target_avg_horizons: []
+workers: 2
+threads: 1
+max_steps: null
+disturbances:
+  moving:
+    kind: moving
+    trigger_distance: 0.06
+    speed: 0.05
+    magnitude: 0.06
+    seed: 0
+tasks:
+  lift:
+    checkpoints:
+    - artifacts/lift_policy
+    forecaster: runs/demo/forecaster
