@@ -19,7 +19,8 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 # The whole pipeline at small scale on Lift (~3 min on 2 cores once installed; README). Every step resumes, so an
-# interrupted demo continues where it stopped. The policy is the shipped artifacts/lift_policy
+# interrupted demo continues where it stopped (--resume only where a training state exists: it is an error on
+# a fresh folder). The policy is the shipped artifacts/lift_policy
 # (POLICY=... to use your own; `make demo-policy` trains one here, ~40 min).
 # benchmarks/demo.yaml reads its forecaster from DEMO, so it is fixed
 DEMO := runs/demo
@@ -27,10 +28,11 @@ POLICY ?= artifacts/lift_policy
 demo: $(STAMP)
 	$(BIN)/sahorizon collect --task lift --episodes 60 --out $(DEMO)/lift.hdf5 --seed 0 --workers 2
 	$(BIN)/sahorizon train scores --data $(DEMO)/lift.hdf5 --out $(DEMO)/scores --steps 1500 --hidden 256 \
-		--depth 3 --batch-size 256 --resume
+		--depth 3 --batch-size 256 $(if $(wildcard $(DEMO)/scores/state),--resume,)
 	$(BIN)/sahorizon attention label --data $(DEMO)/lift.hdf5 --scores $(DEMO)/scores
 	$(BIN)/sahorizon attention plot --data $(DEMO)/lift.hdf5 --demo 0
-	$(BIN)/sahorizon train forecaster --data $(DEMO)/lift.hdf5 --out $(DEMO)/forecaster --steps 1000 --resume
+	$(BIN)/sahorizon train forecaster --data $(DEMO)/lift.hdf5 --out $(DEMO)/forecaster --steps 1000 \
+		$(if $(wildcard $(DEMO)/forecaster/state),--resume,)
 	$(BIN)/sahorizon benchmark --config benchmarks/demo.yaml
 
 demo-policy: $(STAMP)

@@ -35,6 +35,7 @@ class LabelRequest:
     out: Path | None = None  # None: the source's default file beside ``data``
     options: LabelOptions | None = None  # None: LabelOptions()
     policy: Path | None = None  # policy checkpoint for options.expectation == "policy"
+    overwrite: bool = False  # replace an output that holds something other than labels
 
 
 @dataclass(frozen=True)
@@ -54,7 +55,8 @@ def _estimator(request: LabelRequest, progress: Progress | None) -> Path:
         from sahorizon.policies import load_policy
 
         policy = load_policy(request.policy)
-    return label_demos(request.data, request.scores, request.out, request.options, policy, progress)
+    return label_demos(request.data, request.scores, request.out, request.options, policy, progress,
+                       request.overwrite)
 
 
 def _object(request: LabelRequest, progress: Progress | None) -> Path:
@@ -62,7 +64,7 @@ def _object(request: LabelRequest, progress: Progress | None) -> Path:
     from sahorizon.evaluation.directions import object_labels
 
     out = request.out or default_label_path(request.data).with_suffix(".object.hdf5")
-    return object_labels(request.data, request.scores, out, progress)
+    return object_labels(request.data, request.scores, out, progress, request.overwrite)
 
 
 def _expert(request: LabelRequest, progress: Progress | None) -> Path:
@@ -70,7 +72,8 @@ def _expert(request: LabelRequest, progress: Progress | None) -> Path:
     from sahorizon.experts.truth import expert_labels
 
     norm = (request.options or LabelOptions()).norm
-    return expert_labels(request.data, request.scores, request.out, norm, progress=progress)[0]
+    return expert_labels(request.data, request.scores, request.out, norm, progress=progress,
+                         overwrite=request.overwrite)[0]
 
 
 _TRUTH = ", ".join(name for name, spec in TASKS.items() if spec.expert_truth)

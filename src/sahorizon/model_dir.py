@@ -14,6 +14,7 @@ model's ``save``/``load`` knows its own meta keys and how to rebuild itself.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import tempfile
@@ -110,3 +111,27 @@ def _atomic(target: Path) -> Iterator[Path]:
         os.replace(tmp, target)
     finally:
         tmp.unlink(missing_ok=True)
+
+
+_IDS: dict[tuple[str, int, int, int, int], str] = {}
+
+
+def model_id(directory: str | Path) -> str | None:
+    """A content identity of a model folder: sha256 of its ``config.json`` and ``model.safetensors``
+    bytes (16 hex digits), so result rows know *which* weights made them, not only where they were.
+    None when the folder is not a model folder. Cached per file size and modification time."""
+    directory = Path(directory)
+    config_path, weights_path = directory / CONFIG_FILE, directory / WEIGHTS_FILE
+    try:
+        c, w = config_path.stat(), weights_path.stat()
+    except OSError:
+        return None
+    key = (str(directory.resolve()), c.st_size, c.st_mtime_ns, w.st_size, w.st_mtime_ns)
+    if key not in _IDS:
+        digest = hashlib.sha256(config_path.read_bytes())
+        with weights_path.open("rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                digest.update(block)
+        _IDS[key] = digest.hexdigest()[:16]
+    return _IDS[key]
+

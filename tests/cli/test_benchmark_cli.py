@@ -35,3 +35,14 @@ def test_benchmark_cli_errors_name_the_file(tmp_path):
     assert r.exit_code == 2 and "missing.yaml" in r.output
     r = runner.invoke(app, ["benchmark", "--config", str(bad), "--checkpoint", "elsewhere"])
     assert r.exit_code == 2 and "bad.yaml" in r.output and "['elsewhere'] are not in the config" in r.output
+
+
+def test_calibrate_stops_at_an_unreachable_target_and_exits_non_zero(tiny_sa_run, tmp_path):
+    """T_H is 8: a mean T_a of 12 is out of reach; one probe tells, no bisection toward it."""
+    checkpoint, forecaster = tiny_sa_run
+    out = tmp_path / "cal.json"
+    r = runner.invoke(app, ["calibrate", "--checkpoint", str(checkpoint), "--forecaster", str(forecaster),
+                            "--task", "lift", "--target-avg-horizon", "12", "--episodes", "1", "--out", str(out)])
+    assert r.exit_code == 1 and "was not reached" in r.output, r.output
+    cal = json.loads(out.read_text())["calibration"]
+    assert not cal["converged"] and len(cal["history"]) == 1 and cal["history"][0][0] == 1e12

@@ -241,7 +241,7 @@ def test_non_finite_action(good_file):
     bad[4, 1] = np.nan
     _mutate(good_file, lambda raw: _replace(raw, "data/demo_1/actions", bad))
     msg = _error(good_file)
-    assert "data/demo_1/actions" in msg and "row 4" in msg
+    assert "data/demo_1/actions" in msg and "step 4" in msg
 
 
 def test_row_count_mismatch(good_file):

@@ -177,3 +177,21 @@ def test_a_new_rule_is_one_class_and_one_mapping_entry(tiny_sa_run, tmp_path, mo
     assert all(r["spec"]["rule"] == {"name": "near", "radius": cal["calibration"]["c_att"]} for r in near)
     assert all(c["info"] == {"radius": cal["calibration"]["c_att"]} for r in near for c in r["chunks"])
     assert "| lift | none | near | 4 |" in (out / "table.md").read_text()
+
+
+@pytest.mark.parametrize("extra, message", [
+    ({"episodes": "ten"}, "episodes: expected a whole number, got 'ten'"),
+    ({"rules": "fixed"}, "rules must be a list of rule names"),
+    ({"tasks": {"lift": {"checkpoints": "runs/p/best"}}}, "tasks.lift.checkpoints: expected a list (each a string), got 'runs/p/best'"),
+    ({"tasks": {"lift": {"checkpoints": ["c"], "forcaster": "f"}}}, "tasks.lift.forcaster: unknown setting (did you mean 'forecaster'?)"),
+    ({"calibration": {"episodes": 2.5}}, "calibration.episodes: expected a whole number"),
+    ({"calibration": {"episods": 2}}, "calibration.episods: unknown setting (did you mean 'episodes'?)"),
+    ({"disturbances": {"m": {"kind": "moving", "speed": "fast"}}}, "disturbances.m.speed: expected a number"),
+    ({"pareto": {"exec_horizons": [4, "8"]}}, "pareto.exec_horizons: expected a list of whole numbers"),
+    ({"max_steps": True}, "max_steps: expected a whole number or nothing (null), got True"),
+])
+def test_yaml_values_of_the_wrong_type_are_named(extra, message):
+    data = {"out": "x", "rules": ["fixed"], "tasks": {"lift": {"checkpoints": ["c"]}}, **extra}
+    with pytest.raises(ValueError) as err:
+        BenchmarkConfig.from_dict(data)
+    assert message in str(err.value)

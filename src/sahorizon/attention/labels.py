@@ -34,6 +34,7 @@ from sahorizon.attention.estimator import SpatialAttentionEstimator
 from sahorizon.attention.features import FeatureMap, action_windows
 from sahorizon.data.hdf5 import DemoFile, Episode
 from sahorizon.data.rotation import actions_to_rot6d
+from sahorizon.outputs import LABELS, guard_output
 from sahorizon.progress import Progress, emit
 from sahorizon.timeline import obs_index_matrix
 
@@ -160,15 +161,17 @@ class LabelOptions:
 
 def label_demos(data: str | Path, scores: str | Path, out: str | Path | None = None,
                 options: LabelOptions | None = None, policy: Any = None,
-                progress: Progress | None = None) -> Path:
+                progress: Progress | None = None, overwrite: bool = False) -> Path:
     """Label every demo of ``data`` with SA from the score model in ``scores``; returns the file
-    (a ``label`` progress event per demo).
+    (a ``label`` progress event per demo). ``out`` may replace a label file, nothing else (unless
+    ``overwrite``), and is never ``data`` itself.
 
     ``policy`` (a ``ChunkPolicy``) is needed for ``expectation="policy"``.
     """
     options = options or LabelOptions()
-    models = load_scores(scores)
     out = Path(out) if out is not None else default_label_path(data)
+    guard_output(out, LABELS, overwrite=overwrite, inputs=(data, scores))
+    models = load_scores(scores)
     if options.expectation == "policy" and policy is None:
         raise ValueError("expectation='policy' needs a policy checkpoint to sample actions from")
     labels: dict[str, np.ndarray] = {}

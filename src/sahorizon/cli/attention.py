@@ -19,6 +19,8 @@ def label(
     data: Annotated[Path, typer.Option(help="Demonstrations (robomimic-layout HDF5).")],
     scores: Annotated[Path, typer.Option(help="Score-model folder from `sahorizon train scores`.")],
     out: Annotated[Path | None, typer.Option(help="Label file (default: <data stem>.sa.hdf5 beside DATA).")] = None,
+    overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace OUT if it holds something else "
+                                            "(a demo file, a policy, another model, rows); refused otherwise.")] = False,
     norm: Annotated[str, typer.Option(help="'squared' ||∇ log π||² (the paper's) or 'plain' ||∇ log π||.")] = "squared",
     expectation: Annotated[str, typer.Option(help="'dataset': the recorded action; 'policy': mean over policy samples.")] = "dataset",
     policy: Annotated[Path | None, typer.Option(help="Policy checkpoint for --expectation policy.")] = None,
@@ -35,11 +37,11 @@ def label(
         options = LabelOptions(norm, expectation, n_samples, seed)
     except ValueError as err:
         raise typer.BadParameter(str(err)) from None
-    request = LabelRequest(data, scores, out, options, policy)
+    request = LabelRequest(data, scores, out, options, policy, overwrite)
     try:
         with ProgressBars() as bars:
             path = spec.write(request, bars)
-    except (FileNotFoundError, KeyError, ValueError) as err:
+    except (FileExistsError, FileNotFoundError, KeyError, ValueError) as err:
         typer.echo(f"error: {err}", err=True)
         raise typer.Exit(2) from None
     typer.echo(f"wrote {path}")

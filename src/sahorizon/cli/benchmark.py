@@ -76,6 +76,10 @@ def calibrate(
     state = "converged" if result.converged else "NOT converged (closest kept)"
     typer.echo(f"C_att {result.c_att:.6g}: mean T_a {result.mean_exec_horizon:.2f} on {episodes} calibration "
                f"episodes, {state}, {len(result.history)} tries -> {path}")
+    if not result.converged:
+        typer.echo(f"error: mean T_a {target_avg_horizon:g} ± {tolerance:g} was not reached (the longest T_a the rule "
+                   f"gave averaged {max(m for _, m in result.history):.2f})", err=True)
+        raise typer.Exit(1)
 
 
 def benchmark(
@@ -109,7 +113,7 @@ def benchmark(
     try:
         with ProgressBars() as bars:
             path = run_benchmark(cfg, bars)
-    except (FileNotFoundError, ValueError) as err:
+    except (FileExistsError, FileNotFoundError, RuntimeError, ValueError) as err:
         typer.echo(f"error: {err}", err=True)
         raise typer.Exit(2) from None
     except KeyboardInterrupt:

@@ -31,8 +31,12 @@ def collect(
         cfg = CollectConfig(task, episodes, out, seed, workers, max_attempts, valid_fraction)
     except (KeyError, ValueError) as err:
         raise typer.BadParameter(str(err)) from None
-    with ProgressBars() as bars:
-        summary = run_collect(cfg, bars)
+    try:
+        with ProgressBars() as bars:
+            summary = run_collect(cfg, bars)
+    except (OSError, ValueError) as err:  # a locked, non-HDF5, wrong-task or foreign output file
+        typer.echo(f"error: {err}", err=True)
+        raise typer.Exit(2) from None
     if summary.resumed_from_seed is not None:
         typer.echo(f"resumed at seed {summary.resumed_from_seed}")
     rate = f"{summary.success_rate:.1%}" if summary.attempts else "n/a"
@@ -45,12 +49,19 @@ def collect(
         raise typer.Exit(1)
 
 
-def inspect(path: Annotated[Path, typer.Argument(help="HDF5 demonstration file.")]) -> None:
-    """Validate a demonstration file and print a summary (demos, lengths, keys, action ranges)."""
-    from sahorizon.data.hdf5 import DemoFileError, summarize
+def inspect(
+    path: Annotated[Path, typer.Argument(help="HDF5 demonstration file.")],
+    all_problems: Annotated[bool, typer.Option("--all", help="List every problem, not only the first.")] = False,
+) -> None:
+    """Validate a demonstration file as training does and print a summary (demos, lengths, keys,
+    action ranges); exits 2 with the first problem (every problem with --all)."""
+    from sahorizon.data.hdf5 import problems, summarize
 
-    try:
-        typer.echo(summarize(path))
-    except DemoFileError as err:
-        typer.echo(f"error: {err}", err=True)
-        raise typer.Exit(2) from None
+    found = problems(path)
+    if found:
+        for line in found if all_problems else found[:1]:
+            typer.echo(f"error: {line}", err=True)
+        if not all_problems and len(found) > 1:
+            typer.echo(f"({len(found) - 1} more; --all lists them)", err=True)
+        raise typer.Exit(2)
+    typer.echo(summarize(path))

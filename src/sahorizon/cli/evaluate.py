@@ -22,6 +22,8 @@ def evaluate(
     num_inference_steps: Annotated[int | None, typer.Option(help="Override DDIM steps.")] = None,
     out: Annotated[Path | None, typer.Option(help="JSON-lines results (default: CHECKPOINT/../evals/"
                                                   "<task>_ta<T_a>_<sampler>.jsonl); re-running resumes.")] = None,
+    overwrite: Annotated[bool, typer.Option("--overwrite", help="Start OUT over if it holds rows of another "
+                                            "evaluation or other weights (refused otherwise).")] = False,
 ) -> None:
     """Roll a policy out with a fixed horizon; one JSON line per episode, then a summary table."""
     from sahorizon.evaluation.evaluate import EvalConfig
@@ -36,8 +38,8 @@ def evaluate(
         out = checkpoint.resolve().parent / "evals" / f"{task}_ta{exec_horizon}_{sampler or 'default'}.jsonl"
     try:
         with ProgressBars() as bars:
-            summary, _ = run_eval(cfg, out, bars)
-    except (FileNotFoundError, ValueError) as err:
+            summary, _ = run_eval(cfg, out, bars, overwrite)
+    except (FileExistsError, FileNotFoundError, RuntimeError, ValueError) as err:
         typer.echo(f"error: {err}", err=True)
         raise typer.Exit(2) from None
     s = summary

@@ -7,6 +7,7 @@ from typing import Annotated
 
 import typer
 
+from sahorizon.outputs import no_empty_folder
 from sahorizon.progress import ProgressBars
 
 app = typer.Typer(help="Train models: the base policy, the SA score model, the SA forecaster.",
@@ -34,6 +35,8 @@ def policy(
     save_every: Annotated[int, typer.Option(help="Steps between resumable-state saves.")] = 500,
     threads: Annotated[int, typer.Option(help="torch threads.")] = 2,
     resume: Annotated[bool, typer.Option("--resume", help="Continue the interrupted run in OUT exactly.")] = False,
+    overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace OUT if it holds something else "
+                                            "(a demo file, a policy, another model, rows); refused otherwise.")] = False,
 ) -> None:
     """Train a Diffusion Policy (1-D temporal UNet, DDPM training, EMA weights)."""
     from sahorizon.training.policy import TrainConfig, train_policy
@@ -47,8 +50,8 @@ def policy(
     except ValueError as err:
         raise typer.BadParameter(str(err)) from None
     try:
-        with ProgressBars() as bars:
-            result = train_policy(cfg, resume=resume, progress=bars)
+        with no_empty_folder(out), ProgressBars() as bars:
+            result = train_policy(cfg, resume=resume, progress=bars, overwrite=overwrite)
     except KeyboardInterrupt:
         typer.echo("\ninterrupted; state saved. Continue with the same command plus --resume", err=True)
         raise typer.Exit(130) from None

@@ -7,12 +7,13 @@ from typing import Annotated
 
 import typer
 
+from sahorizon.outputs import no_empty_folder
 from sahorizon.progress import ProgressBars
 
 
-def _run(fn):
+def _run(out: Path, fn):
     try:
-        with ProgressBars() as bars:
+        with no_empty_folder(out), ProgressBars() as bars:
             return fn(bars)
     except KeyboardInterrupt:
         typer.echo("\ninterrupted; state saved. Continue with the same command plus --resume", err=True)
@@ -39,6 +40,8 @@ def scores(
     seed: Annotated[int, typer.Option(help="Training seed (fold k uses seed + k).")] = 0,
     threads: Annotated[int, typer.Option(help="torch threads.")] = 2,
     resume: Annotated[bool, typer.Option("--resume", help="Continue an interrupted run in OUT exactly.")] = False,
+    overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace OUT if it holds something else "
+                                            "(a demo file, a policy, another model, rows); refused otherwise.")] = False,
 ) -> None:
     """Train the score model (conditional + null condition) whose difference gives Spatial Attention."""
     from sahorizon.attention.estimator import EstimatorConfig
@@ -51,7 +54,7 @@ def scores(
                                folds=folds)
     except ValueError as err:
         raise typer.BadParameter(str(err)) from None
-    result = _run(lambda p: train_scores(cfg, resume=resume, progress=p))
+    result = _run(out, lambda p: train_scores(cfg, resume=resume, progress=p, overwrite=overwrite))
     for k, model in enumerate(getattr(result, "models", [result])):
         r = model.estimator.report
         name = f"{out}/fold_{k}" if folds > 1 else str(out)
@@ -77,6 +80,8 @@ def forecaster(
     seed: Annotated[int, typer.Option(help="Training seed.")] = 0,
     threads: Annotated[int, typer.Option(help="torch threads.")] = 2,
     resume: Annotated[bool, typer.Option("--resume", help="Continue an interrupted run in OUT.")] = False,
+    overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace OUT if it holds something else "
+                                            "(a demo file, a policy, another model, rows); refused otherwise.")] = False,
 ) -> None:
     """Train the transformer that forecasts SA along an action chunk (paper §IV-C)."""
     from sahorizon.training.forecaster import ForecasterTrainConfig, train_forecaster
@@ -87,7 +92,7 @@ def forecaster(
                                     threads=threads)
     except ValueError as err:
         raise typer.BadParameter(str(err)) from None
-    _, summary = _run(lambda p: train_forecaster(cfg, resume=resume, progress=p))
+    _, summary = _run(out, lambda p: train_forecaster(cfg, resume=resume, progress=p, overwrite=overwrite))
     typer.echo(f"{out}: best step {summary['best_step']}, held-out loss {summary['valid_loss']:.4f}, "
                f"Spearman with held-out labels {summary['valid_spearman']:.3f} "
                f"({summary['valid_windows']} held-out windows, T_H {summary['pred_horizon']})")

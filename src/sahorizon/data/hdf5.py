@@ -31,7 +31,7 @@ from typing import Any
 import h5py
 import numpy as np
 
-from sahorizon.tasks import ENV_NAME_TO_TASK, LOW_DIM_KEYS, get_task
+from sahorizon.tasks import ENV_NAME_TO_TASK, LOW_DIM_KEYS, TASKS, get_task
 
 ACTION_DIM = 7  # OSC pose: pos(3), axis-angle(3), gripper(1)
 _DEMO_RE = re.compile(r"^demo_(\d+)$")
@@ -266,9 +266,12 @@ class DemoFile:
         path: str | Path,
         task: str | None = None,
         obs_keys: Sequence[str] = LOW_DIM_KEYS,
+        *,
+        collect: list[str] | None = None,
     ) -> None:
         self._path = Path(path)
         self._obs_keys = tuple(obs_keys)
+        self._collect = collect  # per-demo and mask problems go here instead of being raised (``problems``)
         expected_env = get_task(task).env_name if task is not None else None
         if not self._path.is_file():
             raise DemoFileError(f"{self._path}: no such file")
@@ -304,7 +307,12 @@ class DemoFile:
         self._demo_names = _sorted_demo_names(data)
         self._lengths: dict[str, int] = {}
         for name in self._demo_names:
-            self._lengths[name] = self._validate_demo(data[name], f"data/{name}", object_dim)
+            try:
+                self._lengths[name] = self._validate_demo(data[name], f"data/{name}", object_dim)
+            except DemoFileError as err:
+                if self._collect is None:
+                    raise
+                self._collect.append(str(err))
 
         self._masks: dict[str, list[str]] = {}
         if "mask" in f:
@@ -333,7 +341,7 @@ class DemoFile:
         values = actions[()]
         if not np.all(np.isfinite(values)):
             row = int(np.argwhere(~np.isfinite(values))[0, 0])
-            raise self._fail(f"{where}/actions", f"has a non-finite value at row {row}")
+            raise self._fail(f"{where}/actions", f"has a non-finite value at step {row}")
         for key, ndim in (("states", 2), ("rewards", 1), ("dones", 1)):
             shape = group[key].shape
             if len(shape) != ndim:
@@ -351,6 +359,10 @@ class DemoFile:
             if key == "object" and object_dim is not None and shape[1:] != (object_dim,):
                 want = f"(T, {object_dim}) for {self.env_name}"
                 raise self._fail(f"{where}/obs/object", f"has shape {shape}, expected {want}")
+            if np.issubdtype(obs[key].dtype, np.floating):
+                bad = np.argwhere(~np.isfinite(obs[key][()]))
+                if len(bad):
+                    raise self._fail(f"{where}/obs/{key}", f"has a non-finite value at step {int(bad[0, 0])}")
         if "num_samples" in group.attrs and int(group.attrs["num_samples"]) != t:
             raise self._fail(where, f"attribute num_samples is {int(group.attrs['num_samples'])}, actions has {t} rows")
         return t
@@ -458,6 +470,29 @@ class DemoFile:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def problems(path: str | Path, obs_keys: Sequence[str] = LOW_DIM_KEYS) -> list[str]:
+    """Every problem that training would meet in the demo file ``path`` (empty: none), in file order.
+
+    The reader's checks (layout, shapes, the task's ``object`` width, finite actions and
+    observations) per demo with ``obs_keys``, plus what training needs besides: a known task and
+    the ``mask/train`` and ``mask/valid`` splits. Each message names the file, demo, key and step.
+    """
+    found: list[str] = []
+    try:
+        f = DemoFile(path, obs_keys=obs_keys, collect=found)
+    except DemoFileError as err:
+        return found + [str(err)]
+    with f:
+        if f.task is None:
+            found.insert(0, f"{f.path}: data.attrs['env_args']: env_name {f.env_name!r} is not one of our tasks "
+                         f"({', '.join(t.env_name for t in TASKS.values())})")
+        missing = [m for m in ("train", "valid") if m not in f.mask_names]
+        if missing:
+            found.append(f"{f.path}: mask/: no {' or '.join(missing)} split (training holds out mask/valid demos; "
+                         f"`sahorizon collect` writes both)")
+    return found
 
 
 def summarize(path: str | Path) -> str:

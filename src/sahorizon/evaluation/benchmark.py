@@ -38,16 +38,19 @@ from __future__ import annotations
 
 import json
 import multiprocessing as mp
+import warnings
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from sahorizon.config import check_fields, check_types, did_you_mean
 from sahorizon.envs.disturbance import DisturbanceConfig
 from sahorizon.evaluation.calibrate import PROTOCOLS, CalibrationConfig, calibrate, calibrate_per_episode
 from sahorizon.evaluation.evaluate import TEST_SEED_START
 from sahorizon.evaluation.jobs import EpisodeSpec, run_specs
-from sahorizon.evaluation.results import (Calibration, CalibrationKey, CalibrationRow, CellKey, EpisodeRow,
+from sahorizon.evaluation.results import (Calibration, CalibrationKey, CalibrationRow, CellKey, EpisodeRow, RowLog,
                                           calibration_log, episode_log, unique)
+from sahorizon.outputs import BENCHMARK, guard_output
 from sahorizon.progress import Progress, emit
 from sahorizon.rules import RULES, RuleSpec, get_rule
 
@@ -130,22 +133,41 @@ class BenchmarkConfig:
         if unknown:
             raise ValueError(f"unknown benchmark settings {sorted(unknown)}; known: {sorted(known)}")
         data.pop("name", None)
+        check_types(cls, {k: v for k, v in data.items() if k not in ("tasks", "disturbances", "calibration", "rules")})
         tasks = {}
-        for task, entry in (data.pop("tasks", None) or {}).items():
+        raw_tasks = data.pop("tasks", None) or {}
+        if not isinstance(raw_tasks, dict):
+            raise ValueError(f"tasks: expected a mapping of task names, got {raw_tasks!r}")
+        for task, entry in raw_tasks.items():
             if not isinstance(entry, dict) or "checkpoints" not in entry:
                 raise ValueError(f"tasks.{task} must map to {{checkpoints: [...], forecaster: ...}}")
+            check_fields(TaskEntry, entry, f"tasks.{task}.")
+            check_types(TaskEntry, entry, f"tasks.{task}.")
             tasks[task] = TaskEntry(tuple(entry["checkpoints"]), entry.get("forecaster"))
         if not tasks:
             raise ValueError("the config lists no tasks")
         data["tasks"] = tasks
         if "disturbances" in data:
+            if not isinstance(data["disturbances"], dict):
+                raise ValueError(f"disturbances: expected a mapping of names to settings, got {data['disturbances']!r}")
+            for name, d in data["disturbances"].items():
+                check_types(DisturbanceConfig, d or {}, f"disturbances.{name}.")
             data["disturbances"] = {name: DisturbanceConfig.from_dict(d or {}) for name, d in data["disturbances"].items()}
         if "calibration" in data:
+            if not isinstance(data["calibration"], dict):
+                raise ValueError(f"calibration: expected a mapping of settings, got {data['calibration']!r}")
+            check_fields(CalibrationConfig, data["calibration"], "calibration.")
+            check_types(CalibrationConfig, data["calibration"], "calibration.")
             data["calibration"] = CalibrationConfig(**{"target_avg_horizon": data.get("target_avg_horizon", 16),
                                                        **data["calibration"]})
         else:
             data["calibration"] = CalibrationConfig(target_avg_horizon=data.get("target_avg_horizon", 16))
         pareto = data.pop("pareto", None) or {}
+        for key, value in pareto.items():
+            if key not in ("exec_horizons", "target_avg_horizons"):
+                raise ValueError(f"pareto: unknown setting {key!r}{did_you_mean(key, ('exec_horizons', 'target_avg_horizons'))}")
+            if not isinstance(value, list) or not all(isinstance(v, int) and not isinstance(v, bool) for v in value):
+                raise ValueError(f"pareto.{key}: expected a list of whole numbers, got {value!r}")
         data["pareto_exec_horizons"] = tuple(pareto.get("exec_horizons", ()))
         data["pareto_target_avg_horizons"] = tuple(pareto.get("target_avg_horizons", ()))
         if "rules" in data:
@@ -264,8 +286,9 @@ def run_calibrations(cfg: BenchmarkConfig, progress: Progress | None = None) -> 
                  and c.c_att > 0]
         if known:  # same forecaster: start near a threshold already found (scaled by T_avg) rather than at 1
             cal_cfg = replace(cal_cfg, initial_c_att=known[-1].c_att * cell.horizon / known[-1].target_avg_horizon)
-        result = calibrate(_base_spec(cfg, cell, key.rule), cal_cfg, cfg.workers, cfg.threads, progress, "calibration tries")
-        log.append(CalibrationRow(key, result))
+        spec = _base_spec(cfg, cell, key.rule)
+        result = calibrate(spec, cal_cfg, cfg.workers, cfg.threads, progress, "calibration tries")
+        log.append(CalibrationRow(key, result, spec.identity()))
         done[name_key] = (key, result)
         emit(progress, "calibrate", i + 1, len(wanted), f"{name}: C_att {result.c_att:.4g}", unit="cell")
     return {k: c for k, (_, c) in done.items()}
@@ -297,24 +320,65 @@ def check_inputs(cfg: BenchmarkConfig) -> None:
                 raise FileNotFoundError(f"tasks.{task}: {kind} {folder} has no config.json (train it first)")
 
 
+def check_models(cfg: BenchmarkConfig) -> None:
+    """Rows in ``cfg.out`` made with other weights than the config's models now have (a checkpoint or
+    forecaster retrained into the same folder) are refused, naming the first; rows written before
+    rows carried model identities cannot be checked and are kept with a warning."""
+    current: dict[str, dict[str, str | None]] = {}
+    for cell in cells(cfg):
+        current[cell.key()] = _base_spec(cfg, cell).model_ids()
+        key = calibration_key(cell)
+        if key is not None:
+            current[key.key()] = _base_spec(cfg, cell, key.rule).model_ids()
+    unchecked = 0
+    found = [(where, r.cell.key(), r.spec) for where, r in episode_log(cfg.out).iter() if r.cell is not None]
+    found += [(where, r.key.key(), r.spec) for where, r in calibration_log(cfg.out).iter()]
+    for where, key, spec in found:
+        if key not in current:
+            continue
+        had = spec.get("model_ids")
+        if had is None:
+            unchecked += 1
+            continue
+        changed = {role: (had[role], now) for role, now in current[key].items() if role in had and had[role] != now}
+        if changed:
+            role, (then, now) = next(iter(changed.items()))
+            raise ValueError(f"{where}: made with other weights of its {role} (id {then}, now {now}: retrained?); "
+                             f"use a new out folder, or delete these rows to start over")
+    if unchecked:
+        warnings.warn(f"{cfg.out}: {unchecked} rows predate model identities; they are assumed to match the "
+                      f"config's models", UserWarning, stacklevel=2)
+
+
 def _per_episode_job(args: tuple[EpisodeSpec, CalibrationConfig, int]) -> EpisodeRow:
     spec, cal_cfg, threads = args
     return calibrate_per_episode(spec, [spec.seed], cal_cfg, threads)[0]
 
 
 def run_benchmark(cfg: BenchmarkConfig, progress: Progress | None = None) -> Path:
-    """Calibrate, run every missing episode, then write the tables and plots; returns ``out``."""
-    import yaml
+    """Calibrate, run every missing episode, then write the tables and plots; returns ``out``.
 
-    from sahorizon.evaluation.report import write_report
+    ``out`` must be new or hold this kind of rows, made with the same models (``check_models``);
+    a second process running into the same ``out`` at once is refused.
+    """
+    import yaml
 
     check_inputs(cfg)
     out = Path(cfg.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / CONFIG_FILE).write_text(f"# the config of the last run that wrote these rows\n"
-                                   f"{yaml.safe_dump(cfg.to_dict(), sort_keys=False)}")
-    calibrations = run_calibrations(cfg, progress)
+    guard_output(out, BENCHMARK)
     log = episode_log(out)
+    with log.exclusive():
+        check_models(cfg)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / CONFIG_FILE).write_text(f"# the config of the last run that wrote these rows\n"
+                                       f"{yaml.safe_dump(cfg.to_dict(), sort_keys=False)}")
+        return _run_locked(cfg, out, log, progress)
+
+
+def _run_locked(cfg: BenchmarkConfig, out: Path, log: RowLog, progress: Progress | None) -> Path:
+    from sahorizon.evaluation.report import write_report
+
+    calibrations = run_calibrations(cfg, progress)
     done = {row.key() for row in log.read()}
     todo = [(cell, spec) for cell, spec in episode_specs(cfg, calibrations) if (cell.key(), spec.seed) not in done]
     per_episode = [(c, s) for c, s in todo if c.protocol == "per-episode"]
@@ -340,5 +404,5 @@ def run_benchmark(cfg: BenchmarkConfig, progress: Progress | None = None) -> Pat
         finally:
             pool.terminate()
             pool.join()
-    write_report(out, unique(log.read()), calibration_log(out).read())
+    write_report(out, unique(log.read(), str(log.path)), calibration_log(out).read())
     return out

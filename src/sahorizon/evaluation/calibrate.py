@@ -103,16 +103,20 @@ def _probe_then_bisect(measure: Measure, spec: EpisodeSpec, cfg: CalibrationConf
 
     Without an initial guess, a first try at a threshold never crossed gives T_a = T_H: cheap
     episodes (few samplings) whose logged forecasts give a close first guess offline; starting
-    at an arbitrary C_att instead can mean T_a = 1 episodes that cost a sampling per step.
+    at an arbitrary C_att instead can mean T_a = 1 episodes that cost a sampling per step. That
+    try is also the longest mean T_a the rule can reach: a target above it stops there, not
+    converged, instead of bisecting toward it for the whole budget.
     """
     probe: list[tuple[float, float]] = []
     target = cfg.target_avg_horizon
     initial = cfg.initial_c_att
     if initial is None:
-        mean, _, rows = measure(NEVER)
+        mean, horizons, rows = measure(NEVER)
         probe.append((NEVER, mean))
         if progress is not None:
             progress(NEVER, mean)
+        if mean < target - cfg.tolerance:  # the longest horizons the rule gives fall short: out of reach
+            return Calibration(NEVER, mean, False, target, probe, [int(h) for h in horizons]), rows
         initial = _propose(spec, _as_rows(rows), target) or 1.0
     found, payload = bisect_threshold(measure, target, cfg.tolerance, cfg.max_iterations, initial, progress,
                                       lambda rows: _propose(spec, _as_rows(rows), target))

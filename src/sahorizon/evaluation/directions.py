@@ -25,6 +25,7 @@ import torch
 from sahorizon.data.hdf5 import DemoFile, Episode
 from sahorizon.envs.disturbance import displaced_state
 from sahorizon.envs.robosuite_env import RobosuiteEnv
+from sahorizon.outputs import LABELS, guard_output
 from sahorizon.progress import Progress, emit
 
 
@@ -59,11 +60,13 @@ def object_attention(model, episode: Episode, jacobian: np.ndarray) -> np.ndarra
 
 
 def object_labels(data: str | Path, scores: str | Path, out: str | Path,
-                  progress: Progress | None = None) -> Path:
-    """Label every demo of ``data`` with ``Att_obj`` from the score model(s) in ``scores``."""
+                  progress: Progress | None = None, overwrite: bool = False) -> Path:
+    """Label every demo of ``data`` with ``Att_obj`` from the score model(s) in ``scores``
+    (``out``: see :func:`sahorizon.attention.labels.label_demos`)."""
     from sahorizon.attention.labels import load_scores, write_labels
     from sahorizon.envs.robosuite_env import EnvConfig
 
+    guard_output(out, LABELS, overwrite=overwrite, inputs=(data, scores))
     models = load_scores(scores)
     labels = {}
     with DemoFile(data, obs_keys=models.features.config.keys) as f:

@@ -16,7 +16,9 @@ from typing import Any
 import numpy as np
 
 from sahorizon.evaluation.jobs import EpisodeSpec, run_specs
-from sahorizon.evaluation.results import EpisodeRow, episode_log
+from sahorizon.evaluation.results import EpisodeRow, episode_log, unique
+from sahorizon.model_dir import model_id
+from sahorizon.outputs import ROWS, guard_output
 from sahorizon.paths import project_path
 from sahorizon.progress import Progress, emit
 from sahorizon.rules import FixedSpec
@@ -53,8 +55,8 @@ class EvalConfig:
 
     def identity(self) -> dict[str, Any]:
         """What must match for two result rows to belong to the same evaluation."""
-        return {"checkpoint": project_path(self.checkpoint), "task": self.task,
-                "exec_horizon": self.exec_horizon, "sampler": self.sampler,
+        return {"checkpoint": project_path(self.checkpoint), "checkpoint_id": model_id(self.checkpoint),
+                "task": self.task, "exec_horizon": self.exec_horizon, "sampler": self.sampler,
                 "num_inference_steps": self.num_inference_steps}
 
 
@@ -108,9 +110,16 @@ def read_results(path: Path, identity: dict[str, Any] | None = None) -> list[Epi
     out = []
     for where, row in episode_log(path.parent, path.name).iter():
         if identity is not None and row.eval != identity:
-            raise ValueError(f"{where}: holds results of another evaluation ({row.eval}); use a new --out or delete it")
+            same_path = {k: v for k, v in (row.eval or {}).items() if k != "checkpoint_id"} == \
+                {k: v for k, v in identity.items() if k != "checkpoint_id"}
+            if same_path:
+                raise ValueError(f"{where}: holds results of other weights in {identity['checkpoint']} (id "
+                                 f"{(row.eval or {}).get('checkpoint_id')}, now {identity['checkpoint_id']}: retrained?); "
+                                 f"use a new --out, or --overwrite to start over")
+            raise ValueError(f"{where}: holds results of another evaluation ({row.eval}); use a new --out, "
+                             f"or --overwrite to start over")
         out.append(row)
-    return out
+    return unique(out, str(path))
 
 
 def eval_specs(cfg: EvalConfig, seeds: list[int]) -> list[EpisodeSpec]:
@@ -119,23 +128,34 @@ def eval_specs(cfg: EvalConfig, seeds: list[int]) -> list[EpisodeSpec]:
     return [base.with_seed(s) for s in seeds]
 
 
-def evaluate(cfg: EvalConfig, out: Path, progress: Progress | None = None) -> tuple[EvalSummary, list[EpisodeRow]]:
+def evaluate(cfg: EvalConfig, out: Path, progress: Progress | None = None,
+             overwrite: bool = False) -> tuple[EvalSummary, list[EpisodeRow]]:
     """Run the missing seeds of ``cfg`` and append them to ``out``; returns the summary of all.
 
-    ``progress`` gets an ``eval`` event per finished episode (successes so far in its status).
+    ``out`` holds this evaluation's rows only: rows of another evaluation (or of other weights at
+    the same path) are refused, or with ``overwrite`` removed first. A second process writing the
+    same ``out`` at once is refused. ``progress`` gets an ``eval`` event per finished episode.
     """
-    out.parent.mkdir(parents=True, exist_ok=True)
+    guard_output(out, ROWS, overwrite=overwrite)
     log = episode_log(out.parent, out.name)
-    done = read_results(out, cfg.identity())
-    wanted = set(cfg.seeds)
-    rows = [r for r in done if r.seed in wanted]
-    done_seeds = {r.seed for r in rows}
-    todo = [s for s in cfg.seeds if s not in done_seeds]
-    for row in run_specs(eval_specs(cfg, todo), cfg.workers, cfg.threads) if todo else iter(()):
-        row.eval = cfg.identity()
-        log.append(row)
-        rows.append(row)
-        wins = sum(r.success for r in rows)
-        emit(progress, "eval", len(rows), len(wanted), f"success {wins}/{len(rows)}", unit="ep")
+    identity = cfg.identity()
+    with log.exclusive():
+        try:
+            done = read_results(out, identity)
+        except ValueError:
+            if not overwrite:
+                raise
+            log.remove()
+            done = []
+        wanted = set(cfg.seeds)
+        rows = [r for r in done if r.seed in wanted]
+        done_seeds = {r.seed for r in rows}
+        todo = [s for s in cfg.seeds if s not in done_seeds]
+        for row in run_specs(eval_specs(cfg, todo), cfg.workers, cfg.threads) if todo else iter(()):
+            row.eval = identity
+            log.append(row)
+            rows.append(row)
+            wins = sum(r.success for r in rows)
+            emit(progress, "eval", len(rows), len(wanted), f"success {wins}/{len(rows)}", unit="ep")
     rows.sort(key=lambda r: r.seed)
     return summarize(rows), rows

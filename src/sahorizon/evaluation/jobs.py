@@ -15,6 +15,7 @@ from typing import Any
 
 from sahorizon.envs.disturbance import DisturbanceConfig
 from sahorizon.evaluation.results import EpisodeRow
+from sahorizon.model_dir import model_id
 from sahorizon.paths import project_path
 from sahorizon.rules import RuleSpec
 
@@ -44,10 +45,17 @@ class EpisodeSpec:
         return replace(self, rule=rule)
 
     def identity(self) -> dict[str, Any]:
-        """Everything but the seed: what must match for two episodes to be in one cell."""
+        """Everything but the seed: what must match for two episodes to be in one cell, including
+        the content identities of the models (``model_ids``: policy and the rule's models)."""
         return {"task": self.task, "checkpoint": self.checkpoint, "rule": self.rule.to_dict(),
                 "disturbance": self.disturbance.to_dict(), "sampler": self.sampler,
-                "num_inference_steps": self.num_inference_steps, "max_steps": self.max_steps}
+                "num_inference_steps": self.num_inference_steps, "max_steps": self.max_steps,
+                "model_ids": self.model_ids()}
+
+    def model_ids(self) -> dict[str, str | None]:
+        """Content identities (:func:`sahorizon.model_dir.model_id`) of the policy and the rule's models."""
+        paths = {"checkpoint": self.checkpoint, **self.rule.model_paths()}
+        return {role: model_id(path) for role, path in paths.items()}
 
 
 class SamplerOverride:

@@ -20,10 +20,13 @@ the plain file. A line an interrupt cut off is skipped (its work is redone by wh
 
 from __future__ import annotations
 
+import fcntl
 import gzip
 import json
 import os
+import warnings
 from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any, TypeVar
@@ -217,6 +220,10 @@ class CalibrationRow:
 Row = TypeVar("Row", EpisodeRow, CalibrationRow)
 
 
+class RowsBusyError(RuntimeError):
+    """Another process holds a row file's lock."""
+
+
 # ------------------------------------------------------------------ files
 class RowLog:
     """An appendable JSON-lines file of one row kind, rolled into gzip segments when large."""
@@ -262,6 +269,30 @@ class RowLog:
     def read(self) -> list[Row]:
         return [row for _, row in self.iter()]
 
+    @contextmanager
+    def exclusive(self) -> Iterator[None]:
+        """Hold the file's lock for a whole run: a second writer of the same rows is refused at once
+        (two runs at once would both run the seeds neither had finished)."""
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        lock = self.path.with_name(self.path.name + ".lock")
+        with lock.open("a") as fh:
+            try:
+                fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                raise RowsBusyError(f"{self.path}: another sahorizon process is writing these rows (it holds {lock}); "
+                                    f"wait for it to finish or use another output") from None
+            try:
+                yield
+            finally:
+                lock.unlink(missing_ok=True)
+                fcntl.flock(fh, fcntl.LOCK_UN)
+
+    def remove(self) -> None:
+        """Delete every segment and the plain file (``--overwrite``)."""
+        for seg in self.segments():
+            seg.unlink()
+        self.path.unlink(missing_ok=True)
+
     def append(self, row: Row) -> None:
         """Append one row; a last line an interrupt cut off is closed first, so it stays alone."""
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -294,6 +325,15 @@ def calibration_log(directory: str | Path, name: str = "calibration.jsonl") -> R
     return RowLog(Path(directory) / name, CalibrationRow)
 
 
-def unique(rows: list[EpisodeRow]) -> list[EpisodeRow]:
-    """One row per (cell or evaluation, seed), the last written (a roll killed midway repeats rows)."""
-    return list({row.key(): row for row in rows}.values())
+class DuplicateRowsWarning(UserWarning):
+    """A row file held the same (cell or evaluation, seed) more than once; it is counted once."""
+
+
+def unique(rows: list[EpisodeRow], where: str | None = None) -> list[EpisodeRow]:
+    """One row per (cell or evaluation, seed), the last written; duplicates (two writers at once
+    before rows were locked, or a roll killed midway) are counted once, with a warning naming ``where``."""
+    kept = {row.key(): row for row in rows}
+    if where is not None and len(kept) < len(rows):
+        warnings.warn(f"{where}: {len(rows) - len(kept)} duplicate rows (same cell and seed) counted once",
+                      DuplicateRowsWarning, stacklevel=2)
+    return list(kept.values())

@@ -17,6 +17,7 @@ from sahorizon.data.hdf5 import DemoWriter
 from sahorizon.envs.robosuite_env import EnvConfig, RobosuiteEnv
 from sahorizon.experts import get_expert
 from sahorizon.experts.rollout import ExpertResult, run_expert
+from sahorizon.outputs import DEMOS, guard_output
 from sahorizon.progress import Progress, emit
 
 
@@ -94,8 +95,10 @@ def _results(cfg: CollectConfig, seeds: range) -> Iterator[ExpertResult]:
 def collect(cfg: CollectConfig, progress: Progress | None = None) -> CollectSummary:
     """Fill ``cfg.out`` up to ``cfg.episodes`` successful demonstrations.
 
-    ``progress`` gets a ``collect <task>`` event (demos in the file) after every attempt.
+    ``progress`` gets a ``collect <task>`` event (demos in the file) after every attempt. An
+    output that holds something other than demonstrations is refused (``outputs.guard_output``).
     """
+    guard_output(cfg.out, DEMOS)
     env = RobosuiteEnv(EnvConfig(cfg.task))
     env_args = env.env_args()
     env.close()

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sahorizon.outputs import LABELS, guard_output
 from sahorizon.data.hdf5 import DemoFile, Episode
 from sahorizon.envs.robosuite_env import RobosuiteEnv
 from sahorizon.experts import get_expert
@@ -61,9 +62,10 @@ def true_attention(trace: list[TraceStep], scale: np.ndarray, min_std: float = 1
 
 def expert_labels(data: str | Path, scores: str | Path, out: str | Path | None = None, norm: str = "squared",
                   demos: list[str] | None = None,
-                  progress: Progress | None = None) -> tuple[Path, dict[str, list[TraceStep]]]:
+                  progress: Progress | None = None, overwrite: bool = False
+                  ) -> tuple[Path, dict[str, list[TraceStep]]]:
     """Ground-truth SA labels for ``data``'s demos in ``scores``' normalised space, as a label sidecar
-    (a ``replay expert`` progress event per demo).
+    (a ``replay expert`` progress event per demo; ``out``: see ``attention.labels.label_demos``).
 
     Returns the file and the traces (for per-phase diagnostics). ``demos``: a subset (default all).
     """
@@ -72,9 +74,10 @@ def expert_labels(data: str | Path, scores: str | Path, out: str | Path | None =
 
     if norm not in ("squared", "plain"):
         raise ValueError(f"norm must be 'squared' or 'plain', got {norm!r}")
+    out = Path(out) if out is not None else expert_label_path(data)
+    guard_output(out, LABELS, overwrite=overwrite, inputs=(data, scores))
     model = load_scores(scores)
     scale = object_position_scale(model)
-    out = Path(out) if out is not None else expert_label_path(data)
     labels, traces = {}, {}
     with DemoFile(data) as f:
         task = f.task

@@ -69,6 +69,11 @@ class RuleSpec:
         """
         raise NotImplementedError
 
+    def model_paths(self) -> dict[str, str]:
+        """Model folders the rule reads, by role (``{"forecaster": ...}``): their content identities
+        go into the episode's identity, so rows made with other weights are not mixed in."""
+        return {}
+
     # calibration "threshold"
     @property
     def threshold(self) -> float:

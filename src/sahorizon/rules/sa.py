@@ -82,6 +82,9 @@ class SASpec(RuleSpec):
             raise ValueError("the sa rule needs a forecaster")
         return cls(str(options["forecaster"]), 0.0, float(options.get("gamma", 0.5)), int(options.get("t_min", 1)))
 
+    def model_paths(self) -> dict[str, str]:
+        return {"forecaster": self.forecaster}
+
     @property
     def threshold(self) -> float:
         return self.c_att

@@ -28,12 +28,14 @@ import torch
 from sahorizon.data.dataset import SequenceDataset, fit_normalizer
 from sahorizon.data.hdf5 import DemoFile
 from sahorizon.evaluation.evaluate import SELECTION_SEED_START, EvalConfig, evaluate
+from sahorizon.outputs import POLICY_RUN, TRAINING, guard_output
 from sahorizon.policies import DiffusionPolicy, save_policy
 from sahorizon.policies.diffusion import DiffusionPolicyConfig
 from sahorizon.policies.unet import UNetConfig
 from sahorizon.progress import Progress
 from sahorizon.tasks import LOW_DIM_KEYS, get_task
 from sahorizon.training.loop import LoopConfig, TrainLoop
+from sahorizon.training.state import recover_train_state
 
 
 @dataclass(frozen=True)
@@ -115,8 +117,9 @@ def _copy_checkpoint(src: Path, dst: Path) -> None:
 
 
 def train_policy(cfg: TrainConfig, resume: bool = False,
-                 progress: Progress | None = None) -> TrainResult:
-    """Train (or continue with ``resume``) the run in ``cfg.out``.
+                 progress: Progress | None = None, overwrite: bool = False) -> TrainResult:
+    """Train (or continue with ``resume``) the run in ``cfg.out``; ``overwrite`` replaces a folder
+    that holds something other than a policy training run (refused otherwise).
 
     ``progress`` gets a ``train`` event after every step. On KeyboardInterrupt the state
     is saved before re-raising, so ``resume`` continues exactly where it stopped.
@@ -124,6 +127,8 @@ def train_policy(cfg: TrainConfig, resume: bool = False,
     torch.set_num_threads(cfg.threads)
     out = Path(cfg.out)
     cfg_path = out / "config.json"
+    guard_output(out, POLICY_RUN, overwrite=overwrite, also=(TRAINING,), inputs=(cfg.data,))
+    recover_train_state(out / "state")
     if resume:
         if not cfg_path.exists():
             raise FileNotFoundError(f"{cfg_path}: nothing to resume (no run in {out})")

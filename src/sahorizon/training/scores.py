@@ -47,9 +47,10 @@ from sahorizon.attention.labels import CROSSFIT_FILE, CrossFitScores, ScoreModel
 from sahorizon.attention.score import ScoreNet, ScoreNetConfig
 from sahorizon.data.hdf5 import DemoFile, Episode
 from sahorizon.data.normalizer import MinMaxNormalizer
+from sahorizon.outputs import CROSSFIT, SCORES, TRAINING, guard_output, kind_of
 from sahorizon.progress import Progress
 from sahorizon.training.loop import LoopConfig, TrainLoop
-from sahorizon.training.state import STATE_JSON
+from sahorizon.training.state import recover_train_state
 
 
 def fit_estimator(
@@ -118,7 +119,7 @@ def fit_estimator(
                           ema_decay=config.ema_decay, save_every=save_every)
     loop = TrainLoop(loop_cfg, net, loss, gen, state_dir=state_dir)
     identity = {"config": config.to_dict(), "seed": seed, "rows": n}
-    if state_dir is not None and (Path(state_dir) / STATE_JSON).exists():
+    if state_dir is not None and recover_train_state(Path(state_dir)):
         info = loop.resume()
         if any(info.get(k) != v for k, v in identity.items()):
             raise ValueError(f"{state_dir}: saved training state is of another fit (config, seed or data differ)")
@@ -173,12 +174,20 @@ def _with_floors(cfg: EstimatorConfig, features: FeatureMap) -> EstimatorConfig:
     return EstimatorConfig.from_dict({**cfg.to_dict(), "obs_min_range": tuple(features.min_range())})
 
 
-def train_scores(cfg: ScoreTrainConfig, resume: bool = False,
-                 progress: Progress | None = None) -> ScoreModel | CrossFitScores:
-    """Train one score model, or ``cfg.folds`` cross-fitted ones (then ``progress`` counts all folds' steps)."""
+def train_scores(cfg: ScoreTrainConfig, resume: bool = False, progress: Progress | None = None,
+                 overwrite: bool = False) -> ScoreModel | CrossFitScores:
+    """Train one score model, or ``cfg.folds`` cross-fitted ones (then ``progress`` counts all folds' steps).
+
+    ``overwrite`` replaces a folder that holds something other than score models (refused otherwise).
+    """
+    out = Path(cfg.out)
+    recover_train_state(out / "state")
+    if resume and kind_of(out) not in (TRAINING, SCORES, CROSSFIT):
+        raise FileNotFoundError(f"{out}: nothing to resume (no score-model training state); drop --resume to start")
+    guard_output(out, CROSSFIT if cfg.folds > 1 else SCORES, overwrite=overwrite, also=(TRAINING,),
+                 inputs=(cfg.data, *cfg.extra_data))
     if cfg.folds > 1:
         return _train_crossfit(cfg, resume, progress)
-    out = Path(cfg.out)
     state = out / "state"
     if state.exists() and not resume:
         raise FileExistsError(f"{out} already holds a training state; pass --resume to continue it or choose another --out")

@@ -64,10 +64,44 @@ def save_train_state(directory: Path, model: torch.nn.Module, ema_model: torch.n
     shutil.rmtree(old, ignore_errors=True)
 
 
+def _complete(directory: Path) -> bool:
+    """Both files written (the JSON goes last, so its presence means the tensors are whole)."""
+    if not (directory / STATE_TENSORS).is_file() or not (directory / STATE_JSON).is_file():
+        return False
+    try:
+        json.loads((directory / STATE_JSON).read_text())
+    except ValueError:
+        return False
+    return True
+
+
+def recover_train_state(directory: Path) -> bool:
+    """Finish a swap that a kill interrupted (see :func:`save_train_state`); True if a state is there.
+
+    The swap is: write ``<dir>.tmp``, move ``<dir>`` to ``<dir>.old``, move ``<dir>.tmp`` to
+    ``<dir>``, delete ``<dir>.old``. Killed after the first move, ``<dir>`` is missing: the newer
+    ``.tmp`` is taken if it is complete, else ``.old``. Killed before or after, ``<dir>`` stands and
+    the leftovers are removed.
+    """
+    directory = Path(directory)
+    tmp, old = directory.with_name(directory.name + ".tmp"), directory.with_name(directory.name + ".old")
+    if not directory.exists():
+        for candidate in (tmp, old):
+            if candidate.is_dir() and _complete(candidate):
+                os.replace(candidate, directory)
+                break
+    if directory.exists():
+        for leftover in (tmp, old):
+            shutil.rmtree(leftover, ignore_errors=True)
+    return directory.exists() and _complete(directory)
+
+
 def load_train_state(directory: Path, model: torch.nn.Module, ema_model: torch.nn.Module,
                      opt: torch.optim.Optimizer, generator: torch.Generator) -> dict[str, Any]:
-    """Restore everything :func:`save_train_state` wrote; returns its ``info`` (step, history)."""
+    """Restore everything :func:`save_train_state` wrote; returns its ``info`` (step, history).
+    A swap a kill interrupted is finished first (:func:`recover_train_state`)."""
     directory = Path(directory)
+    recover_train_state(directory)
     for name in (STATE_TENSORS, STATE_JSON):
         if not (directory / name).exists():
             raise FileNotFoundError(f"{directory / name}: no training state to resume from")
