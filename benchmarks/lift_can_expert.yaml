@@ -3,7 +3,7 @@
 # Checkpoints: the best of each training seed (`sahorizon train policy ... --seed S --eval-every ...`).
 # Variant (d): forecasters trained on the scripted experts' ground-truth SA (an upper bound).
 name: lift_can_state_ddim_expert_sa
-out: results/lift_can_expert
+out: ../results/lift_can_expert
 target_avg_horizon: 16
 episodes: 50
 seed_start: 100000          # test seeds; calibration uses 300000+ (disjoint)
@@ -20,8 +20,8 @@ disturbances:
   jumping: {kind: jumping, trigger_distance: 0.06, magnitude: 0.06}
 tasks:
   lift:
-    forecaster: runs/lift_forecaster_expert
-    checkpoints: [runs/lift_ddim_lr5e-4_s0/best, runs/lift_ddim_lr5e-4_s1/best]
+    forecaster: ../runs/lift_forecaster_expert
+    checkpoints: [../runs/lift_ddim_lr5e-4_s0/best, ../runs/lift_ddim_lr5e-4_s1/best]
   can:
-    forecaster: runs/can_forecaster_expert
-    checkpoints: [runs/can_ddim_lr5e-4_s0/best]
+    forecaster: ../runs/can_forecaster_expert
+    checkpoints: [../runs/can_ddim_lr5e-4_s0/best]

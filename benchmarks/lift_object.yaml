@@ -3,7 +3,7 @@
 # Checkpoints: the best of each training seed (`sahorizon train policy ... --seed S --eval-every ...`).
 # Variant (b): forecaster trained on SA for a disturbance that moves the object (attention label --source object).
 name: lift_state_ddim_object_sa
-out: results/lift_object
+out: ../results/lift_object
 target_avg_horizon: 16
 episodes: 50
 seed_start: 100000          # test seeds; calibration uses 300000+ (disjoint)
@@ -20,5 +20,5 @@ disturbances:
   jumping: {kind: jumping, trigger_distance: 0.06, magnitude: 0.06}
 tasks:
   lift:
-    forecaster: runs/lift_forecaster_object
-    checkpoints: [runs/lift_ddim_lr5e-4_s0/best]
+    forecaster: ../runs/lift_forecaster_object
+    checkpoints: [../runs/lift_ddim_lr5e-4_s0/best]

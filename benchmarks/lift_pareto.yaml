@@ -2,7 +2,7 @@
 # fixed T_a in {4, 8, 16, 24} against SA at T_avg in {8, 16, 24}; 20 test episodes per point.
 #   .venv/bin/sahorizon benchmark --config benchmarks/lift_pareto.yaml
 name: lift_pareto
-out: results/lift_pareto
+out: ../results/lift_pareto
 target_avg_horizon: 16
 episodes: 20
 seed_start: 100000
@@ -16,5 +16,5 @@ disturbances:
   jumping: {kind: jumping, trigger_distance: 0.06, magnitude: 0.06}
 tasks:
   lift:
-    forecaster: runs/lift_forecaster
-    checkpoints: [runs/lift_ddim_lr5e-4_s0/best]
+    forecaster: ../runs/lift_forecaster
+    checkpoints: [../runs/lift_ddim_lr5e-4_s0/best]

@@ -6,7 +6,7 @@
 #   .venv/bin/sahorizon benchmark --config benchmarks/lift_reaction.yaml
 #   .venv/bin/python benchmarks/reaction_delay.py results/lift_reaction --rule fixed --horizon 32 --bins 1,9,17,33
 name: lift_reaction
-out: results/lift_reaction
+out: ../results/lift_reaction
 target_avg_horizon: 32      # with rules [fixed]: T_a 32
 episodes: 100
 seed_start: 100000
@@ -20,4 +20,4 @@ disturbances:
   jumping: {kind: jumping, trigger_distance: 0.06, magnitude: 0.06}
 tasks:
   lift:
-    checkpoints: [artifacts/lift_policy]
+    checkpoints: [../artifacts/lift_policy]

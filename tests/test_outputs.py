@@ -222,3 +222,16 @@ def test_a_failed_training_leaves_no_empty_folder(lift_demos, tmp_path):
     r = runner.invoke(app, ["train", "scores", "--data", str(bad), "--out", str(out), "--steps", "2"])
     assert r.exit_code == 2 and "data/demo_0/obs/object: has a non-finite value at step 1" in r.output, r.output
     assert not out.exists()
+
+
+def test_collect_does_not_silently_redraw_an_existing_split(tmp_path):
+    from sahorizon.data.hdf5 import split_settings
+
+    out = tmp_path / "lift.hdf5"
+    r = runner.invoke(app, ["collect", "--task", "lift", "--episodes", "2", "--out", str(out), "--valid-fraction", "0.5"])
+    assert r.exit_code == 0, r.output
+    assert split_settings(out) == (0.5, 0)
+    before = out.read_bytes()
+    r = runner.invoke(app, ["collect", "--task", "lift", "--episodes", "3", "--out", str(out)])
+    assert r.exit_code == 2 and "drawn with --valid-fraction 0.5" in r.output, r.output
+    assert out.read_bytes() == before

@@ -189,9 +189,37 @@ def test_a_new_rule_is_one_class_and_one_mapping_entry(tiny_sa_run, tmp_path, mo
     ({"disturbances": {"m": {"kind": "moving", "speed": "fast"}}}, "disturbances.m.speed: expected a number"),
     ({"pareto": {"exec_horizons": [4, "8"]}}, "pareto.exec_horizons: expected a list of whole numbers"),
     ({"max_steps": True}, "max_steps: expected a whole number or nothing (null), got True"),
+    ({"rule_options": {"fixed": {"horizon": 4}}}, "rule_options.fixed.horizon: unknown setting"),
 ])
 def test_yaml_values_of_the_wrong_type_are_named(extra, message):
     data = {"out": "x", "rules": ["fixed"], "tasks": {"lift": {"checkpoints": ["c"]}}, **extra}
     with pytest.raises(ValueError) as err:
         BenchmarkConfig.from_dict(data)
     assert message in str(err.value)
+
+
+def test_config_paths_resolve_against_the_config_file(tmp_path, monkeypatch):
+    (tmp_path / "configs").mkdir()
+    (tmp_path / "elsewhere").mkdir()
+    config = tmp_path / "configs" / "b.yaml"
+    config.write_text("out: ../results/b\nrules: [fixed, sa]\n"
+                      "tasks: {lift: {checkpoints: [../runs/p/best], forecaster: ../runs/f}}\n")
+    monkeypatch.chdir(tmp_path)
+    cfg = BenchmarkConfig.from_yaml(config)
+    assert cfg.out == "results/b" and cfg.tasks["lift"].checkpoints == ("runs/p/best",)
+    assert cfg.tasks["lift"].forecaster == "runs/f"
+    assert cfg.only(checkpoints=["runs/p/best"]).tasks["lift"].checkpoints == ("runs/p/best",)
+    monkeypatch.chdir(tmp_path / "elsewhere")  # the same file means the same folders from anywhere
+    cfg = BenchmarkConfig.from_yaml(config)
+    assert cfg.out == str(tmp_path / "results" / "b") and cfg.tasks["lift"].forecaster == str(tmp_path / "runs" / "f")
+
+
+def test_the_config_beside_the_rows_reads_back_as_the_same_sweep(tmp_path, monkeypatch):
+    import yaml
+
+    monkeypatch.chdir(tmp_path)
+    cfg = BenchmarkConfig.from_dict({"out": "results/b", "rules": ["fixed"], "tasks": {"lift": {"checkpoints": ["runs/p"]}}})
+    (tmp_path / "results" / "b").mkdir(parents=True)
+    saved = tmp_path / "results" / "b" / "config.yaml"
+    saved.write_text(yaml.safe_dump(cfg.to_dict(relative_to="results/b")))
+    assert BenchmarkConfig.from_yaml(saved) == cfg

@@ -89,7 +89,7 @@ def benchmark(
     out: Annotated[Path | None, typer.Option(help="Override the config's output folder.")] = None,
     task: Annotated[list[str] | None, typer.Option(help="Run only these of the config's tasks (repeatable).")] = None,
     checkpoint: Annotated[list[str] | None, typer.Option(
-        help="Run only these of the config's checkpoints, spelled as in the config (repeatable); "
+        help="Run only these of the config's checkpoints, as paths from here (repeatable); "
              "adds a training seed to a sweep without re-running the others.")] = None,
 ) -> None:
     """Calibrate, run {task × disturbance × rule × checkpoint × episode}, write tables and plots (resumable)."""

@@ -99,7 +99,8 @@ class DemoWriter:
     Each ``append`` writes all datasets, then the ``num_samples`` attribute *last*, then
     flushes: a demo group without ``num_samples`` was cut off mid-write and is deleted the
     next time the file is opened (listed in ``removed_incomplete``). Masks are rewritten on
-    ``close`` so that they always cover every finished demo.
+    ``close`` so that they always cover every finished demo; with ``keep_split`` a file whose split
+    was drawn with another ``valid_fraction`` is refused on open instead (``split_settings``).
     """
 
     def __init__(
@@ -109,6 +110,7 @@ class DemoWriter:
         compression: str | None = "gzip",
         valid_fraction: float = 0.1,
         mask_seed: int = 0,
+        keep_split: bool = False,
     ) -> None:
         if "env_name" not in env_args:
             raise ValueError(f"env_args must contain 'env_name'; got keys {sorted(env_args)}")
@@ -132,6 +134,11 @@ class DemoWriter:
                     )
             else:
                 self._data.attrs["env_args"] = json.dumps(dict(env_args))
+            drawn = self._file["mask"].attrs.get("valid_fraction") if "mask" in self._file else None
+            if keep_split and drawn is not None and float(drawn) != valid_fraction:
+                raise ValueError(f"{self._path}: its train/valid split was drawn with --valid-fraction {float(drawn):g}; "
+                                 f"pass that to add demos (another fraction would silently change which demos "
+                                 f"training holds out)")
             self._removed = [n for n in _sorted_demo_names(self._data) if "num_samples" not in self._data[n].attrs]
             for name in self._removed:
                 del self._data[name]
@@ -219,6 +226,7 @@ class DemoWriter:
             if split in mask:
                 del mask[split]
             mask.create_dataset(split, data=np.array(members, dtype="S") if members else np.zeros((0,), dtype="S1"))
+        mask.attrs["valid_fraction"], mask.attrs["seed"] = float(valid_fraction), int(seed)  # see split_settings
         self._file.flush()  # type: ignore[union-attr]
 
     def close(self) -> None:
@@ -470,6 +478,22 @@ class DemoFile:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def split_settings(path: str | Path) -> tuple[float, int] | None:
+    """``(valid_fraction, seed)`` the train/valid split of ``path`` was drawn with (None: unknown,
+    e.g. a file written elsewhere or before the settings were recorded)."""
+    path = Path(path)
+    if not path.is_file():
+        return None
+    try:
+        with h5py.File(path, "r") as f:
+            attrs = f["mask"].attrs if "mask" in f else {}
+            if "valid_fraction" in attrs and "seed" in attrs:
+                return float(attrs["valid_fraction"]), int(attrs["seed"])
+    except OSError:
+        return None
+    return None
 
 
 def problems(path: str | Path, obs_keys: Sequence[str] = LOW_DIM_KEYS) -> list[str]:

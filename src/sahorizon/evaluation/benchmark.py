@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import json
 import multiprocessing as mp
+import os
 import warnings
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -51,6 +52,7 @@ from sahorizon.evaluation.jobs import EpisodeSpec, run_specs
 from sahorizon.evaluation.results import (Calibration, CalibrationKey, CalibrationRow, CellKey, EpisodeRow, RowLog,
                                           calibration_log, episode_log, unique)
 from sahorizon.outputs import BENCHMARK, guard_output
+from sahorizon.paths import project_path
 from sahorizon.progress import Progress, emit
 from sahorizon.rules import RULES, RuleSpec, get_rule
 
@@ -67,6 +69,29 @@ class TaskEntry:
         object.__setattr__(self, "checkpoints", tuple(str(c) for c in self.checkpoints))
         if not self.checkpoints:
             raise ValueError("a task needs at least one checkpoint")
+
+
+def _resolve_paths(data: dict[str, Any], base: Path) -> dict[str, Any]:
+    """``out``, the checkpoints and forecasters of a config file, relative to the file's folder
+    (so a config means the same from any working directory), as project paths."""
+    def here(p: Any) -> Any:
+        return project_path(os.path.normpath(base / p)) if isinstance(p, str) and not Path(p).is_absolute() else p
+
+    data = dict(data)
+    if "out" in data:
+        data["out"] = here(data["out"])
+    if isinstance(data.get("tasks"), dict):
+        tasks = {}
+        for name, entry in data["tasks"].items():
+            if isinstance(entry, dict):
+                entry = dict(entry)
+                if isinstance(entry.get("checkpoints"), list):
+                    entry["checkpoints"] = [here(c) for c in entry["checkpoints"]]
+                if "forecaster" in entry:
+                    entry["forecaster"] = here(entry["forecaster"])
+            tasks[name] = entry
+        data["tasks"] = tasks
+    return data
 
 
 @dataclass(frozen=True)
@@ -97,6 +122,8 @@ class BenchmarkConfig:
         unknown = [r for r in self.rule_options if r not in self.rules]
         if unknown:
             raise ValueError(f"rule_options name rules {unknown} that the config does not run ({', '.join(self.rules)})")
+        for rule, options in self.rule_options.items():  # settings are the spec's fields
+            check_fields(get_rule(rule), options, f"rule_options.{rule}.")
         for task in self.tasks:
             get_task(task)
             for rule in dict.fromkeys(needed):  # each rule's spec can be made here (e.g. sa needs a forecaster)
@@ -194,27 +221,36 @@ class BenchmarkConfig:
         if not isinstance(data, dict):
             raise ValueError(f"{path}: expected a mapping at the top level")
         try:
-            return cls.from_dict(data)
+            return cls.from_dict(_resolve_paths(data, path.resolve().parent))
         except (TypeError, ValueError, KeyError) as err:
             raise ValueError(f"{path}: {err}") from None
 
-    def to_dict(self) -> dict[str, Any]:
-        """The YAML mapping ``from_dict`` reads (written as ``config.yaml`` beside the rows)."""
+    def to_dict(self, relative_to: str | Path | None = None) -> dict[str, Any]:
+        """The YAML mapping ``from_dict`` reads; with ``relative_to`` (a folder) its paths are written
+        relative to that folder, as ``from_yaml`` reads a file there (``config.yaml`` beside the rows)."""
+        def rel(p: str | None) -> str | None:
+            if p is None or relative_to is None or Path(p).is_absolute():
+                return p
+            return os.path.relpath(p, relative_to)
+
         cal = asdict(self.calibration)
         cal.pop("target_avg_horizon")  # the top-level one, per cell
-        return {"out": self.out, "target_avg_horizon": self.target_avg_horizon, "episodes": self.episodes,
+        return {"out": rel(self.out), "target_avg_horizon": self.target_avg_horizon, "episodes": self.episodes,
                 "seed_start": self.seed_start, "rules": list(self.rules), "rule_options": self.rule_options,
                 "calibration": cal, "protocol": self.protocol, "gamma": self.gamma, "t_min": self.t_min,
                 "pareto": {"exec_horizons": list(self.pareto_exec_horizons),
                            "target_avg_horizons": list(self.pareto_target_avg_horizons)},
                 "workers": self.workers, "threads": self.threads, "max_steps": self.max_steps,
                 "disturbances": {name: d.to_dict() for name, d in self.disturbances.items()},
-                "tasks": {name: {"checkpoints": list(e.checkpoints), "forecaster": e.forecaster}
+                "tasks": {name: {"checkpoints": [rel(c) for c in e.checkpoints], "forecaster": rel(e.forecaster)}
                           for name, e in self.tasks.items()}}
 
     def only(self, tasks: list[str] | None = None, checkpoints: list[str] | None = None) -> BenchmarkConfig:
         """The same sweep restricted to some of its tasks and/or checkpoints (e.g. to add a training seed
-        without touching the others); every name must be in the config."""
+        without touching the others); every name must be in the config. A checkpoint is named as the
+        config resolved it or as a path from the working directory."""
+        known_paths = {project_path(c): c for entry in self.tasks.values() for c in entry.checkpoints}
+        checkpoints = [known_paths.get(project_path(c), c) for c in checkpoints] if checkpoints else checkpoints
         missing = [t for t in tasks or () if t not in self.tasks]
         if missing:
             raise ValueError(f"tasks {missing} are not in the config ({', '.join(self.tasks)})")
@@ -370,8 +406,9 @@ def run_benchmark(cfg: BenchmarkConfig, progress: Progress | None = None) -> Pat
     with log.exclusive():
         check_models(cfg)
         out.mkdir(parents=True, exist_ok=True)
-        (out / CONFIG_FILE).write_text(f"# the config of the last run that wrote these rows\n"
-                                       f"{yaml.safe_dump(cfg.to_dict(), sort_keys=False)}")
+        (out / CONFIG_FILE).write_text(f"# the config of the last run that wrote these rows (paths relative to "
+                                       f"this folder; `sahorizon benchmark --config` reruns it)\n"
+                                       f"{yaml.safe_dump(cfg.to_dict(relative_to=out), sort_keys=False)}")
         return _run_locked(cfg, out, log, progress)
 
 

@@ -102,7 +102,8 @@ def collect(cfg: CollectConfig, progress: Progress | None = None) -> CollectSumm
     env = RobosuiteEnv(EnvConfig(cfg.task))
     env_args = env.env_args()
     env.close()
-    with DemoWriter(cfg.out, env_args, valid_fraction=cfg.valid_fraction, mask_seed=cfg.seed) as writer:
+    with DemoWriter(cfg.out, env_args, valid_fraction=cfg.valid_fraction, mask_seed=cfg.seed,
+                    keep_split=True) as writer:
         seeds_done = writer.demo_seeds()
         start = max(seeds_done) + 1 if seeds_done else cfg.seed
         summary = CollectSummary(cfg.out, writer.num_demos, 0, 0,
