@@ -1,5 +1,5 @@
-# the config of the last run that wrote these rows
-out: runs/demo/bench
+# the config of the last run that wrote these rows (paths relative to this folder; `sahorizon benchmark --config` reruns it)
+out: .
 target_avg_horizon: 16
 episodes: 20
 seed_start: 100000
@@ -32,5 +32,5 @@ disturbances:
 tasks:
   lift:
     checkpoints:
-    - artifacts/lift_policy
-    forecaster: runs/demo/forecaster
+    - ../../artifacts/lift_policy
+    forecaster: ../../runs/demo/forecaster

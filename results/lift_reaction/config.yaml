@@ -1,5 +1,5 @@
-# the config of the last run that wrote these rows
-out: results/lift_reaction
+# the config of the last run that wrote these rows (paths relative to this folder; `sahorizon benchmark --config` reruns it)
+out: .
 target_avg_horizon: 32
 episodes: 100
 seed_start: 100000
@@ -44,5 +44,5 @@ disturbances:
 tasks:
   lift:
     checkpoints:
-    - artifacts/lift_policy
+    - ../../artifacts/lift_policy
     forecaster: null
