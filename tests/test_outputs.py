@@ -235,3 +235,30 @@ def test_collect_does_not_silently_redraw_an_existing_split(tmp_path):
     r = runner.invoke(app, ["collect", "--task", "lift", "--episodes", "3", "--out", str(out)])
     assert r.exit_code == 2 and "drawn with --valid-fraction 0.5" in r.output, r.output
     assert out.read_bytes() == before
+
+
+def test_train_policy_on_a_file_without_masks_says_so(lift_demos, tmp_path):
+    path = _bad_copy(lift_demos, tmp_path, lambda f: f.__delitem__("mask"))
+    r = runner.invoke(app, ["train", "policy", "--data", str(path), "--out", str(tmp_path / "run"), "--steps", "2"])
+    assert r.exit_code == 2 and "no mask/train split to train on" in r.output and "Traceback" not in r.output, r.output
+    assert not (tmp_path / "run").exists()  # and no empty run folder is left behind
+
+
+def test_collect_into_a_file_another_process_holds_open(lift_demos, tmp_path):
+    """A locked output (another writer has it open) is a one-line error, not a traceback."""
+    import subprocess
+    import sys
+
+    path = tmp_path / "lift.hdf5"
+    shutil.copy(lift_demos, path)
+    holder = subprocess.Popen([sys.executable, "-c", "import h5py, sys, time; f = h5py.File(sys.argv[1], 'a'); "
+                               "print('open', flush=True); time.sleep(60)", str(path)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "open"
+        r = runner.invoke(app, ["collect", "--task", "lift", "--episodes", "4", "--out", str(path),
+                                "--valid-fraction", "0.34"])
+        assert r.exit_code == 2 and "cannot be opened now (is another process writing it?)" in r.output, r.output
+        assert "Traceback" not in r.output
+    finally:
+        holder.kill()
+        holder.wait()

@@ -18,6 +18,7 @@ DEMOS, LABELS = "a demonstration file", "an SA label file"
 POLICY, POLICY_RUN = "a policy checkpoint", "a policy training run"
 SCORES, CROSSFIT, FORECASTER = "a score model", "cross-fitted score models", "a forecaster"
 ROWS, BENCHMARK = "result rows", "benchmark rows"
+BUSY = "an HDF5 file that cannot be opened now"  # e.g. locked by a process writing it
 TRAINING = "an unfinished training state"  # state/ (and a log) before the first model is saved
 _STATE_ONLY = {"state", "state.tmp", "state.old", "log.jsonl"}
 
@@ -82,7 +83,8 @@ def _hdf5_kind(path: Path) -> str | None:
                 return LABELS
             return "an HDF5 file"
     except OSError:
-        return None
+        with path.open("rb") as fh:
+            return BUSY if fh.read(8) == b"\x89HDF\r\n\x1a\n" else None
 
 
 def guard_output(out: str | Path, writes: str, *, overwrite: bool = False, inputs: tuple[str | Path, ...] = (),
@@ -98,6 +100,8 @@ def guard_output(out: str | Path, writes: str, *, overwrite: bool = False, input
         if Path(source).exists() and out.exists() and out.resolve() == Path(source).resolve():
             raise OutputExistsError(f"{out} is also an input of this command; the output must go elsewhere")
     there = kind_of(out)
+    if there == BUSY:
+        raise OutputExistsError(f"{out}: {there} (is another process writing it?); wait for it or use another output")
     if there is None or there == writes or there in also:
         return
     if overwrite:

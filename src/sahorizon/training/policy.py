@@ -143,6 +143,9 @@ def train_policy(cfg: TrainConfig, resume: bool = False,
         task = demos.task
         if task is None:
             raise ValueError(f"{cfg.data}: env_name {demos.env_name!r} is not one of our tasks")
+        if "train" not in demos.mask_names:
+            raise ValueError(f"{cfg.data}: no mask/train split to train on (masks: {', '.join(demos.mask_names) or 'none'}; "
+                             f"`sahorizon collect` writes mask/train and mask/valid)")
     preset = get_task(task).preset  # T_H, selection T_a and steps live in the task table
     pred_horizon = cfg.pred_horizon or preset.pred_horizon
     total = cfg.steps or preset.steps
