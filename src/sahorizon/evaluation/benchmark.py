@@ -345,13 +345,13 @@ def episode_specs(cfg: BenchmarkConfig, calibrations: dict[str, Calibration]) ->
 
 
 def check_inputs(cfg: BenchmarkConfig) -> None:
-    """Every checkpoint and forecaster folder the sweep needs exists (before hours of work start)."""
+    """Every checkpoint and every model folder a rule reads (``RuleSpec.model_paths``: the SA
+    forecaster) exists, before hours of work start."""
+    rules = {c.rule for c in cells(cfg)} | {k.rule for c in cells(cfg) if (k := calibration_key(c)) is not None}
     for task, entry in cfg.tasks.items():
-        folders = [("checkpoint", c) for c in entry.checkpoints]
-        rules = {c.rule for c in cells(cfg)} | {k.rule for c in cells(cfg) if (k := calibration_key(c)) is not None}
-        if any(getattr(cfg.cell_rule(task, r, cfg.target_avg_horizon), "forecaster", None) for r in rules):
-            folders.append(("forecaster", entry.forecaster))
-        for kind, folder in folders:
+        folders = {("checkpoint", c) for c in entry.checkpoints}
+        folders |= {item for r in rules for item in cfg.cell_rule(task, r, cfg.target_avg_horizon).model_paths().items()}
+        for kind, folder in sorted(folders):
             if not (Path(folder) / "config.json").is_file():
                 raise FileNotFoundError(f"tasks.{task}: {kind} {folder} has no config.json (train it first)")
 
