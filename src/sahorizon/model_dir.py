@@ -113,6 +113,16 @@ def _atomic(target: Path) -> Iterator[Path]:
         tmp.unlink(missing_ok=True)
 
 
+def write_text_atomic(target: str | Path, text: str) -> Path:
+    """Write ``text`` to ``target`` through a temporary beside it and a rename: a reader (or a kill)
+    never sees half a file."""
+    target = Path(target)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    with _atomic(target) as tmp:
+        tmp.write_text(text)
+    return target
+
+
 _IDS: dict[tuple[str, int, int, int, int], str] = {}
 
 

@@ -68,3 +68,13 @@ def test_only_rules_with_a_threshold_are_calibrated():
 
     with pytest.raises(ValueError, match="no threshold"):
         calibrate(EpisodeSpec("lift", "ckpt", FixedSpec(4)), CalibrationConfig(4))
+
+
+def test_a_target_below_the_rules_shortest_horizon_is_not_bisected_toward():
+    from sahorizon.evaluation.calibrate import calibrate
+    from sahorizon.evaluation.jobs import EpisodeSpec
+    from sahorizon.rules import SASpec
+
+    spec = EpisodeSpec("lift", "ckpt", SASpec("f", t_min=8))  # no episode runs: the answer is known
+    result = calibrate(spec, CalibrationConfig(4, initial_c_att=1.0))
+    assert not result.converged and result.mean_exec_horizon == 8 and result.history == []

@@ -41,6 +41,7 @@ def calibrate(
     from sahorizon.evaluation.calibrate import calibrate as run
     from sahorizon.evaluation.jobs import EpisodeSpec
     from sahorizon.evaluation.results import CalibrationKey, CalibrationRow, episode_log, json_default
+    from sahorizon.model_dir import write_text_atomic
     from sahorizon.rules import SASpec
 
     try:
@@ -72,7 +73,7 @@ def calibrate(
     path.parent.mkdir(parents=True, exist_ok=True)
     key = CalibrationKey(task, disturbance, str(checkpoint), target_avg_horizon)
     record = CalibrationRow(key, result, spec.identity())
-    path.write_text(json.dumps(record.to_dict(), indent=1, default=json_default) + "\n")
+    write_text_atomic(path, json.dumps(record.to_dict(), indent=1, default=json_default) + "\n")
     state = "converged" if result.converged else "NOT converged (closest kept)"
     typer.echo(f"C_att {result.c_att:.6g}: mean T_a {result.mean_exec_horizon:.2f} on {episodes} calibration "
                f"episodes, {state}, {len(result.history)} tries -> {path}")

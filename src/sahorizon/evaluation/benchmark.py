@@ -51,6 +51,7 @@ from sahorizon.evaluation.evaluate import TEST_SEED_START
 from sahorizon.evaluation.jobs import EpisodeSpec, run_specs
 from sahorizon.evaluation.results import (Calibration, CalibrationKey, CalibrationRow, CellKey, EpisodeRow, RowLog,
                                           calibration_log, episode_log, unique)
+from sahorizon.model_dir import write_text_atomic
 from sahorizon.outputs import BENCHMARK, guard_output
 from sahorizon.paths import project_path
 from sahorizon.progress import Progress, emit
@@ -406,9 +407,9 @@ def run_benchmark(cfg: BenchmarkConfig, progress: Progress | None = None) -> Pat
     with log.exclusive():
         check_models(cfg)
         out.mkdir(parents=True, exist_ok=True)
-        (out / CONFIG_FILE).write_text(f"# the config of the last run that wrote these rows (paths relative to "
-                                       f"this folder; `sahorizon benchmark --config` reruns it)\n"
-                                       f"{yaml.safe_dump(cfg.to_dict(relative_to=out), sort_keys=False)}")
+        write_text_atomic(out / CONFIG_FILE, f"# the config of the last run that wrote these rows (paths relative "
+                                             f"to this folder; `sahorizon benchmark --config` reruns it)\n"
+                                             f"{yaml.safe_dump(cfg.to_dict(relative_to=out), sort_keys=False)}")
         return _run_locked(cfg, out, log, progress)
 
 

@@ -105,10 +105,14 @@ def _probe_then_bisect(measure: Measure, spec: EpisodeSpec, cfg: CalibrationConf
     episodes (few samplings) whose logged forecasts give a close first guess offline; starting
     at an arbitrary C_att instead can mean T_a = 1 episodes that cost a sampling per step. That
     try is also the longest mean T_a the rule can reach: a target above it stops there, not
-    converged, instead of bisecting toward it for the whole budget.
+    converged, instead of bisecting toward it for the whole budget; a target below the rule's
+    shortest T_a (``min_exec_horizon``) stops before any episode.
     """
     probe: list[tuple[float, float]] = []
     target = cfg.target_avg_horizon
+    shortest = spec.rule.min_exec_horizon  # every chunk at its shortest: the shortest mean the rule gives
+    if target + cfg.tolerance < shortest:
+        return Calibration(0.0, float(shortest), False, target, probe, []), None
     initial = cfg.initial_c_att
     if initial is None:
         mean, horizons, rows = measure(NEVER)

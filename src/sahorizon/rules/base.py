@@ -76,6 +76,11 @@ class RuleSpec:
 
     # calibration "threshold"
     @property
+    def min_exec_horizon(self) -> int:
+        """The shortest T_a the rule returns (at threshold 0): a lower T_avg is out of its reach."""
+        return 1
+
+    @property
     def threshold(self) -> float:
         raise TypeError(f"rule {self.name!r} has no threshold")
 

@@ -86,6 +86,10 @@ class SASpec(RuleSpec):
         return {"forecaster": self.forecaster}
 
     @property
+    def min_exec_horizon(self) -> int:
+        return self.t_min
+
+    @property
     def threshold(self) -> float:
         return self.c_att
 
