@@ -77,3 +77,18 @@ def test_delay_table_bins_by_quarters_of_the_horizon():
     assert "| lift | jumping | fixed | 16 | 9–12 | 1 | 0.00 |" in table
     assert "| lift | jumping | fixed | 16 | 13–16 | 1 | 1.00 |" in table
     assert "| lift | jumping | fixed | 16 | never acted | 1 | – | – |" in table and "| none |" not in table
+
+
+def test_cells_on_the_same_seeds_get_paired_differences():
+    rows = []
+    for seed, (f, s) in enumerate([(1, 1), (1, 1), (0, 1), (0, 1), (0, 1), (1, 0), (0, 0), (1, 1)]):
+        rows.append(_row("lift", "jumping", "fixed", "a", seed, bool(f), [16]))
+        rows.append(_row("lift", "jumping", "sa", "a", seed, bool(s), [16]))
+    summaries = summarize_cells(rows)
+    (paired,) = differences(summaries, rows)
+    assert paired.paired and paired.pairs == 8 and paired.difference == pytest.approx(2 / 8)
+    assert paired.p_value == pytest.approx(0.625)  # b = 3, c = 1: 2 * (1 + 4) / 16
+    (unpaired,) = differences(summaries)  # without rows: the unpaired interval
+    assert not unpaired.paired and (unpaired.ci95[1] - unpaired.ci95[0]) > (paired.ci95[1] - paired.ci95[0])
+    table = markdown_table(summaries, [paired])
+    assert "95 % CI (Newcombe, paired)" in table and "| 0.625 | 8 |" in table

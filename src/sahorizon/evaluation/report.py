@@ -4,8 +4,10 @@ A cell is (task, disturbance, rule, horizon); within it each checkpoint (one per
 or several best checkpoints) has a success rate over its episodes. The table gives the mean ±
 standard deviation of those rates (the paper's statistic), the pooled rate's 95 % Wilson
 interval, the achieved mean T_a (pooled over chunks) and the samplings per episode. Differences
-(SA − fixed, random − fixed) at the same T_avg get Newcombe's 95 % interval for a difference of
-two proportions (from the two Wilson intervals, pooled episodes).
+(SA − fixed, random − fixed) at the same T_avg are paired when the two cells ran on the same
+(checkpoint, seed) pairs, as a benchmark's cells do: the paired difference with Newcombe's paired
+interval and McNemar's exact p (:mod:`sahorizon.evaluation.stats`); cells that share no seeds get
+Newcombe's unpaired interval for a difference of two proportions (from the two Wilson intervals).
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import numpy as np
 
 from sahorizon.evaluation.evaluate import wilson_interval
 from sahorizon.evaluation.results import CalibrationRow, EpisodeRow, calibration_log, episode_log, unique
+from sahorizon.evaluation.stats import mcnemar_exact, pair, paired_interval
 from sahorizon.execution import ChunkRecord
 from sahorizon.rules import RULES
 
@@ -55,6 +58,12 @@ class Difference:
     rule: str  # the rule compared with fixed
     difference: float  # rate(rule) - rate(fixed), pooled episodes
     ci95: tuple[float, float]
+    pairs: int = 0  # episodes paired by (checkpoint, seed); 0: the cells share no seeds
+    p_value: float = float("nan")  # exact McNemar, paired only
+
+    @property
+    def paired(self) -> bool:
+        return self.pairs > 0
 
 
 def summarize_cells(rows: list[EpisodeRow]) -> list[CellSummary]:
@@ -119,15 +128,30 @@ def newcombe_interval(s1: int, n1: int, s2: int, n2: int) -> tuple[float, float]
     return (d - math.sqrt((p1 - l1) ** 2 + (u2 - p2) ** 2), d + math.sqrt((u1 - p1) ** 2 + (p2 - l2) ** 2))
 
 
-def differences(summaries: list[CellSummary]) -> list[Difference]:
+def differences(summaries: list[CellSummary], rows: list[EpisodeRow] | None = None) -> list[Difference]:
+    """Each rule's cell against fixed at the same horizon. With ``rows``, cells whose episodes all
+    share (checkpoint, seed) with the fixed cell's get the paired difference, Newcombe's paired
+    interval and McNemar's exact p (:mod:`sahorizon.evaluation.stats`); others the unpaired interval."""
     fixed = {(s.task, s.disturbance, s.horizon): s for s in summaries if s.rule == "fixed"}
+    outcomes: dict[tuple, dict[tuple[str, int], bool]] = defaultdict(dict)
+    for r in rows or ():
+        c = r.cell
+        outcomes[(c.task, c.disturbance, c.label, c.horizon)][(c.checkpoint, int(r.seed))] = bool(r.success)
     out = []
     for s in summaries:
         base = fixed.get((s.task, s.disturbance, s.horizon))
         if s.rule == "fixed" or base is None:
             continue
-        out.append(Difference(s.task, s.disturbance, s.horizon, s.rule + ("" if s.protocol == "global" else f" ({s.protocol})"),
-                              s.rate - base.rate, newcombe_interval(s.successes, s.episodes, base.successes, base.episodes)))
+        label = s.rule + ("" if s.protocol == "global" else f" ({s.protocol})")
+        mine, theirs = outcomes.get((s.task, s.disturbance, label, s.horizon)), outcomes.get(
+            (s.task, s.disturbance, "fixed", s.horizon))
+        if mine and theirs and mine.keys() == theirs.keys():
+            counts = pair(mine, theirs)
+            out.append(Difference(s.task, s.disturbance, s.horizon, label, counts.difference, paired_interval(counts),
+                                  counts.n, mcnemar_exact(counts)))
+        else:
+            out.append(Difference(s.task, s.disturbance, s.horizon, label, s.rate - base.rate,
+                                  newcombe_interval(s.successes, s.episodes, base.successes, base.episodes)))
     return out
 
 
@@ -141,12 +165,19 @@ def markdown_table(summaries: list[CellSummary], diffs: list[Difference]) -> str
                      f"| [{s.ci95[0]:.2f}, {s.ci95[1]:.2f}] | {s.episodes} ({s.checkpoints} ckpt) "
                      f"| {s.mean_exec_horizon:.2f} | {s.samplings_per_episode:.1f} "
                      f"| {'–' if np.isnan(s.trigger_exec_horizon) else f'{s.trigger_exec_horizon:.1f}'} |")
-    if diffs:
-        lines += ["", "| task | disturbance | T_avg | rule − fixed | difference | 95 % CI (Newcombe) |",
-                  "|---|---|---|---|---|---|"]
+    if diffs and all(d.paired for d in diffs):
+        lines += ["", "| task | disturbance | T_avg | rule − fixed | paired difference | 95 % CI (Newcombe, paired) "
+                  "| McNemar exact p | pairs |", "|---|---|---|---|---|---|---|---|"]
         for d in diffs:
             lines.append(f"| {d.task} | {d.disturbance} | {d.horizon} | {d.rule} | {d.difference:+.2f} "
-                         f"| [{d.ci95[0]:+.2f}, {d.ci95[1]:+.2f}] |")
+                         f"| [{d.ci95[0]:+.2f}, {d.ci95[1]:+.2f}] | {d.p_value:.3g} | {d.pairs} |")
+    elif diffs:
+        lines += ["", "| task | disturbance | T_avg | rule − fixed | difference | 95 % CI (Newcombe) | paired |",
+                  "|---|---|---|---|---|---|---|"]
+        for d in diffs:
+            paired = f"yes, {d.pairs} pairs, McNemar p {d.p_value:.3g}" if d.paired else "no (cells share no seeds)"
+            lines.append(f"| {d.task} | {d.disturbance} | {d.horizon} | {d.rule} | {d.difference:+.2f} "
+                         f"| [{d.ci95[0]:+.2f}, {d.ci95[1]:+.2f}] | {paired} |")
     return "\n".join(lines) + "\n"
 
 
@@ -236,7 +267,7 @@ def report_markdown(rows: list[EpisodeRow], calibrations: list[CalibrationRow], 
         header.append(f"- C_att{rule} {k.task}/{k.disturbance}/T_avg {k.target_avg_horizon} "
                       f"({_run_name(k.checkpoint)}): {cal.c_att:.4g}, calibration mean T_a "
                       f"{cal.mean_exec_horizon:.2f}{'' if cal.converged else ' (NOT converged)'}")
-    text = "\n".join(header) + "\n\n" + markdown_table(summaries, differences(summaries))
+    text = "\n".join(header) + "\n\n" + markdown_table(summaries, differences(summaries, rows))
     delays = delay_table(rows)
     if delays:
         text += ("\nSuccess by reaction delay, the steps executed blind after a disturbance first shows "
