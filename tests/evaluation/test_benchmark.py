@@ -223,3 +223,19 @@ def test_the_config_beside_the_rows_reads_back_as_the_same_sweep(tmp_path, monke
     saved = tmp_path / "results" / "b" / "config.yaml"
     saved.write_text(yaml.safe_dump(cfg.to_dict(relative_to="results/b")))
     assert BenchmarkConfig.from_yaml(saved) == cfg
+
+
+def test_the_denoising_variance_rule_runs_from_the_sampling_trace(tiny_sa_run, tmp_path):
+    """dvac reads what the sampler saw (predict_chunk(trace=True)) and is calibrated like SA."""
+    checkpoint, _ = tiny_sa_run
+    cfg = BenchmarkConfig.from_dict({
+        "out": str(tmp_path / "bench"), "target_avg_horizon": 4, "episodes": 1, "max_steps": 16,
+        "rules": ["fixed", "dvac"], "calibration": {"episodes": 1, "max_iterations": 4, "tolerance": 1.5},
+        "tasks": {"lift": {"checkpoints": [str(checkpoint)]}}})
+    out = run_benchmark(cfg)
+    (cal,) = [json.loads(line) for line in (out / "calibration.jsonl").read_text().splitlines()]
+    assert cal["key"]["rule"] == "dvac" and cal["calibration"]["history"][0][0] == 1e12
+    (row,) = [json.loads(line) for line in (out / "results.jsonl").read_text().splitlines()
+              if json.loads(line)["cell"]["rule"] == "dvac"]
+    assert all(len(c["info"]["variance"]) == 8 for c in row["chunks"])
+    assert row["spec"]["rule"]["threshold"] == cal["calibration"]["c_att"]

@@ -21,13 +21,14 @@ def forecaster_dir(tmp_path_factory):
 
 def examples(forecaster_dir) -> dict[str, list[RuleSpec]]:
     """Specs of every registered rule at a few settings (a new rule adds its own here)."""
-    from sahorizon.rules import FixedSpec, RandomSpec, SASpec
+    from sahorizon.rules import DVACSpec, FixedSpec, RandomSpec, SASpec
 
     f = str(forecaster_dir)
     return {
         "fixed": [FixedSpec(1), FixedSpec(3), FixedSpec(T_H)],
         "sa": [SASpec(f, 0.0), SASpec(f, 3.0), SASpec(f, 1e9), SASpec(f, 2.0, gamma=1.0, t_min=2)],
         "random": [RandomSpec((1, 2, 8)), RandomSpec((T_H,))],
+        "dvac": [DVACSpec(0.0), DVACSpec(0.5, window=3), DVACSpec(1e9, t_min=2)],
     }
 
 
@@ -62,7 +63,9 @@ def test_rule_conformance(forecaster_dir):
             json.dumps(dict(first.info))
         if spec.calibration == "threshold":
             low, high = spec.with_threshold(0.0).build(), spec.with_threshold(1e12).build()
-            assert low.decide(chunk, history).exec_horizon <= high.decide(chunk, history).exec_horizon
+            given = trace if low.needs_trace else None
+            assert low.decide(chunk, history, given).exec_horizon <= high.decide(chunk, history, given).exec_horizon
+            assert low.decide(chunk, history, given).exec_horizon >= spec.min_exec_horizon
             assert spec.with_threshold(5.0).threshold == 5.0
         if spec.calibration == "matched":
             assert spec.matched_to in RULES

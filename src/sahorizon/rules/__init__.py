@@ -12,6 +12,7 @@ from typing import Any
 
 from sahorizon.config import did_you_mean
 from sahorizon.rules.base import HorizonDecision, HorizonRule, RuleSpec
+from sahorizon.rules.dvac import DenoisingVarianceHorizon, DVACSpec
 from sahorizon.rules.fixed import FixedHorizon, FixedSpec
 from sahorizon.rules.random import RandomHorizon, RandomSpec
 from sahorizon.rules.sa import SAHorizon, SASpec
@@ -20,6 +21,7 @@ RULES: dict[str, type[RuleSpec]] = {
     "fixed": FixedSpec,
     "sa": SASpec,
     "random": RandomSpec,
+    "dvac": DVACSpec,
 }
 
 
@@ -38,5 +40,5 @@ def rule_from_dict(data: Mapping[str, Any]) -> RuleSpec:
     return get_rule(data["name"]).from_fields(fields)
 
 
-__all__ = ["RULES", "FixedHorizon", "FixedSpec", "HorizonDecision", "HorizonRule", "RandomHorizon", "RandomSpec",
+__all__ = ["RULES", "DVACSpec", "DenoisingVarianceHorizon", "FixedHorizon", "FixedSpec", "HorizonDecision", "HorizonRule", "RandomHorizon", "RandomSpec",
            "RuleSpec", "SAHorizon", "SASpec", "get_rule", "rule_from_dict"]
