@@ -7,8 +7,7 @@ import numpy as np
 import pytest
 
 from sahorizon.evaluation.report import newcombe_interval
-from sahorizon.evaluation.stats import (PairedCounts, episodes_for_half_width, mcnemar_exact, pair, paired_interval,
-                                        successes_by_seed)
+from sahorizon.evaluation.stats import PairedCounts, episodes_for_half_width, mcnemar_exact, pair, paired_interval
 
 
 def test_pairing_counts_shared_seeds_only():
@@ -57,11 +56,3 @@ def test_episodes_for_half_width_inverts_the_interval():
     assert 0.045 < (hi - lo) / 2 < 0.056
     with pytest.raises(ValueError):
         episodes_for_half_width(0.1, 0.05, difference=0.2)
-
-
-def test_successes_by_seed_reads_rows():
-    class Row:
-        def __init__(self, seed, success):
-            self.seed, self.success = seed, success
-
-    assert successes_by_seed([Row(3, True), Row(4, 0)]) == {3: True, 4: False}

@@ -348,7 +348,8 @@ def episode_specs(cfg: BenchmarkConfig, calibrations: dict[str, Calibration]) ->
 def check_inputs(cfg: BenchmarkConfig) -> None:
     """Every checkpoint and every model folder a rule reads (``RuleSpec.model_paths``: the SA
     forecaster) exists, before hours of work start."""
-    rules = {c.rule for c in cells(cfg)} | {k.rule for c in cells(cfg) if (k := calibration_key(c)) is not None}
+    swept = cells(cfg)
+    rules = {c.rule for c in swept} | {k.rule for c in swept if (k := calibration_key(c)) is not None}
     for task, entry in cfg.tasks.items():
         folders = {("checkpoint", c) for c in entry.checkpoints}
         folders |= {item for r in rules for item in cfg.cell_rule(task, r, cfg.target_avg_horizon).model_paths().items()}

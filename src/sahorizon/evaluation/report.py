@@ -241,11 +241,12 @@ def load_rows(directory: str | Path) -> tuple[list[EpisodeRow], list[Calibration
     log = episode_log(directory)
     if not log.exists():
         raise FileNotFoundError(f"{directory}: no results.jsonl rows (is it a benchmark's out or a results/ folder?)")
-    rows = unique(log.read())
-    missing = [f"{where}" for where, r in log.iter() if r.cell is None]
-    if missing:
-        raise ValueError(f"{missing[0]}: an episode row without a benchmark cell (an eval result?)")
-    return rows, calibration_log(directory).read()
+    rows = []
+    for where, row in log.iter():
+        if row.cell is None:
+            raise ValueError(f"{where}: an episode row without a benchmark cell (an eval result?)")
+        rows.append(row)
+    return unique(rows), calibration_log(directory).read()
 
 
 def report_markdown(rows: list[EpisodeRow], calibrations: list[CalibrationRow], title: str | None = None) -> str:

@@ -19,7 +19,7 @@ unpaired interval in :mod:`sahorizon.evaluation.report`) when the rules mostly a
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 from scipy.stats import binomtest
@@ -100,8 +100,3 @@ def episodes_for_half_width(discordance: float, half_width: float, difference: f
         raise ValueError(f"need 0 <= |difference| <= discordance <= 1 and half_width > 0, got "
                          f"{difference}, {discordance}, {half_width}")
     return max(1, math.ceil(z * z * (discordance - difference**2) / half_width**2))
-
-
-def successes_by_seed(rows: Iterable[object]) -> dict[int, bool]:
-    """``{seed: success}`` of episode rows (``EpisodeRow``-like: ``seed``, ``success``)."""
-    return {int(r.seed): bool(r.success) for r in rows}  # type: ignore[attr-defined]

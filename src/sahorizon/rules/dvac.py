@@ -21,7 +21,7 @@ import numpy as np
 
 from sahorizon.policies.base import SamplingTrace
 from sahorizon.rules.base import HorizonDecision, RuleSpec
-from sahorizon.rules.threshold import bisect_threshold
+from sahorizon.rules.threshold import offline_threshold
 
 
 def position_variance(trace: SamplingTrace, window: int) -> np.ndarray:
@@ -92,11 +92,6 @@ class DVACSpec(RuleSpec):
         variances = [np.asarray(i["variance"]) for i in chunk_infos if "variance" in i]
         if not variances:
             return None
-
-        def measure(threshold: float) -> tuple[float, list[int], None]:
-            horizons = [stable_prefix(v, threshold, self.t_min) for v in variances]
-            return float(np.mean(horizons)), horizons, None
-
         typical = float(np.median(np.concatenate(variances))) or 1e-12
-        found, _ = bisect_threshold(measure, target, tolerance=0.05, max_iterations=60, initial=typical)
-        return found.threshold
+        return offline_threshold(lambda t: [stable_prefix(v, t, self.t_min) for v in variances], target,
+                                 initial=typical, max_iterations=60)

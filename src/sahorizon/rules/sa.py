@@ -13,7 +13,7 @@ from sahorizon.attention.forecaster import Forecaster
 from sahorizon.horizon import sa_horizon, sa_rate
 from sahorizon.policies.base import SamplingTrace
 from sahorizon.rules.base import HorizonDecision, RuleSpec
-from sahorizon.rules.threshold import bisect_threshold
+from sahorizon.rules.threshold import offline_threshold
 
 
 @dataclass(frozen=True)
@@ -109,11 +109,6 @@ def offline_c_att(forecasts: Sequence[np.ndarray], target: float, gamma: float =
     """
     if not forecasts:
         return None
-
-    def measure(c_att: float) -> tuple[float, list[int], None]:
-        horizons = [sa_horizon(f, c_att, gamma, t_min) for f in forecasts]
-        return float(np.mean(horizons)), horizons, None
-
     rate = float(np.median(sa_rate(np.concatenate(forecasts), gamma)))
-    offline, _ = bisect_threshold(measure, target, tolerance=0.05, max_iterations=40, initial=max(rate * target, 1e-9))
-    return offline.threshold
+    return offline_threshold(lambda c_att: [sa_horizon(f, c_att, gamma, t_min) for f in forecasts], target,
+                             initial=max(rate * target, 1e-9))

@@ -12,6 +12,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 Measure = Callable[[float], tuple[float, list[int], Any]]
 
 
@@ -63,3 +65,15 @@ def bisect_threshold(measure: Measure, target: float, tolerance: float, max_iter
     c, mean, horizons, payload = best
     return Bisection(float(c), float(mean), abs(mean - target) <= tolerance, history,
                      [int(h) for h in horizons]), payload
+
+
+def offline_threshold(horizons_at: Callable[[float], list[int]], target: float, initial: float,
+                      max_iterations: int = 40) -> float:
+    """The threshold at which ``horizons_at(threshold)`` — every logged chunk's T_a recomputed
+    offline, no episodes run — averages ``target`` (to 0.05): a rule's next closed-loop guess."""
+    def measure(threshold: float) -> tuple[float, list[int], None]:
+        horizons = horizons_at(threshold)
+        return float(np.mean(horizons)), horizons, None
+
+    found, _ = bisect_threshold(measure, target, tolerance=0.05, max_iterations=max_iterations, initial=initial)
+    return found.threshold
