@@ -10,14 +10,19 @@ out: ../results/lift_rules
 target_avg_horizon: 16
 episodes: 100
 seed_start: 100000
-calibration: {episodes: 20, seed_start: 300000, tolerance: 0.5}
+# 20 calibration episodes pinned the mean T_a only to about +-0.8 (bootstrap sd of the pooled mean 0.4 for sa
+# undisturbed, 0.6 moving; test runs came out at 17.2 and 16.7): the bisection's threshold is confirmed on 60
+# more calibration seeds, pooled (sd ~0.2), and bisected further on all 80 where it misses
+calibration: {episodes: 20, confirm_episodes: 60, seed_start: 300000, tolerance: 0.5}
 # sa:policy joins once its forecaster is shipped; the rows already run are kept (a cell's rows do not depend
 # on which other rules the config lists). dvac is left out for now: its calibration on lift/none bounced
 # between mean T_a 8.4 and 18.0 for thresholds equal to four digits (16 tries, not converged; row kept in
 # calibration.jsonl); see the README
 rules: [fixed, oracle, sa, random]
 rule_options:
-  oracle: {radius: 0.10, lookahead: true, open_only: true}
+  # far 24, not T_H: chosen on calibration seeds (lift_oracle_far.yaml); with far = T_H the oracle lost 22
+  # points undisturbed, because 32-step chunks cost this policy success wherever they run
+  oracle: {radius: 0.10, lookahead: true, open_only: true, far: 24}
 pareto: {exec_horizons: [4, 8, 32]}
 workers: 2
 threads: 1

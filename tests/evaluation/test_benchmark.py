@@ -91,9 +91,15 @@ def test_config_errors_name_the_problem(tiny_sa_run, tmp_path):
         BenchmarkConfig.from_dict({"out": "x", "rules": "fixed", "tasks": {"lift": {"checkpoints": ["c"]}}})
 
 
-def test_only_restricts_tasks_and_checkpoints():
+def test_only_restricts_tasks_checkpoints_and_disturbances():
     cfg = BenchmarkConfig.from_dict({"out": "x", "rules": ["fixed"], "tasks": {
-        "lift": {"checkpoints": ["l0", "l1"]}, "can": {"checkpoints": ["c0", "c1"]}}})
+        "lift": {"checkpoints": ["l0", "l1"]}, "can": {"checkpoints": ["c0", "c1"]}},
+        "disturbances": {"none": {"kind": "none"}, "moving": {"kind": "moving"}}})
+    assert list(cfg.only(disturbances=["moving"]).disturbances) == ["moving"]
+    assert cfg.only(disturbances=["moving"]).tasks == cfg.tasks
+    assert {c.disturbance for c in cells(cfg.only(tasks=["lift"], disturbances=["none"]))} == {"none"}
+    with pytest.raises(ValueError, match=r"disturbances \['jumping'\] are not in the config \(none, moving\)"):
+        cfg.only(disturbances=["jumping"])
     assert {t: e.checkpoints for t, e in cfg.only(checkpoints=["c1"]).tasks.items()} == {"can": ("c1",)}
     assert {t: e.checkpoints for t, e in cfg.only(tasks=["lift"]).tasks.items()} == {"lift": ("l0", "l1")}
     assert cfg.only(checkpoints=["l1", "c0"]).tasks.keys() == {"lift", "can"}
@@ -288,3 +294,43 @@ def test_a_rule_variant_has_its_own_settings_models_and_calibration(tiny_sa_run,
     assert "| lift | none | dvac:wide | 4 |" in (out / "table.md").read_text()
     with pytest.raises(ValueError, match="unknown rule 'sx:policy'"):
         BenchmarkConfig.from_dict({"out": "x", "rules": ["fixed", "sx:policy"], "tasks": {"lift": {"checkpoints": ["c"]}}})
+
+
+def test_recalibrating_on_more_seeds_supersedes_the_old_rows_without_overwriting(tiny_sa_run, tmp_path):
+    """``calibration.confirm_episodes`` raised after a run: each calibration is redone on the longer seed
+    list (starting at its old threshold, whose episodes are pooled, not rerun), appended; the cells' rows made at a
+    threshold or matched pool the new calibration replaced stay in the file but no longer count, and
+    the cells are run again at the new one."""
+    from sahorizon.evaluation.calibrate import superseded
+    from sahorizon.evaluation.report import load_rows
+    from sahorizon.evaluation.results import EpisodeRow
+    from sahorizon.rules import rule_from_dict
+
+    checkpoint, forecaster = tiny_sa_run
+    base = {"rules": ["sa", "random"], "pareto": {"exec_horizons": []}, "disturbances": {"none": {"kind": "none"}}}
+    out = run_benchmark(_config(tmp_path, checkpoint, forecaster, **base))
+    before = (out / "results.jsonl").read_text()
+    (old,) = [json.loads(line) for line in (out / "calibration.jsonl").read_text().splitlines()]
+    more = _config(tmp_path, checkpoint, forecaster, **base,
+                   calibration={"episodes": 1, "confirm_episodes": 1, "max_iterations": 5, "tolerance": 0.5})
+    run_benchmark(more)
+    after = (out / "results.jsonl").read_text()
+    assert after.startswith(before)  # nothing overwritten
+    cals = [json.loads(line) for line in (out / "calibration.jsonl").read_text().splitlines()]
+    assert len(cals) == 2 and cals[0] == old
+    new = cals[1]["calibration"]
+    # the first stage is the old calibration itself (not run again); the confirmation starts at its threshold
+    assert new["seeds"] == [300000, 300001]
+    n = len(old["calibration"]["history"])
+    assert new["history"][:n] == old["calibration"]["history"] and new["history"][n][0] == old["calibration"]["c_att"]
+    rows, calibrations = load_rows(out)
+    assert len(rows) == 4 and [c.calibration.seeds for c in calibrations] == [[300000, 300001]]
+    for row in rows:  # every counted row was made at the latest calibration
+        rule = rule_from_dict(row.spec["rule"])
+        assert rule.c_att == new["c_att"] if row.cell.rule == "sa" else rule.values == tuple(new["horizons"])
+    latest = {c.key.key(): c for c in calibrations}
+    stale = [r for r in map(EpisodeRow.from_dict, map(json.loads, before.splitlines())) if superseded(r, latest)]
+    assert {r.cell.rule for r in stale} >= {"random"}  # its pool now holds the second seed's chunks too
+    assert len(after.splitlines()) - len(before.splitlines()) == len(stale)  # each stale row rerun once
+    assert run_benchmark(more) and (out / "results.jsonl").read_text() == after  # and then it is done
+    assert "| 2 (1 ckpt) |" in (out / "table.md").read_text()

@@ -78,3 +78,10 @@ def test_a_target_below_the_rules_shortest_horizon_is_not_bisected_toward():
     spec = EpisodeSpec("lift", "ckpt", SASpec("f", t_min=8))  # no episode runs: the answer is known
     result = calibrate(spec, CalibrationConfig(4, initial_c_att=1.0))
     assert not result.converged and result.mean_exec_horizon == 8 and result.history == []
+
+
+def test_confirmation_seeds_follow_the_bisection_seeds():
+    cfg = CalibrationConfig(16, episodes=20, confirm_episodes=60)
+    assert cfg.seeds == range(300_000, 300_080)
+    with pytest.raises(ValueError, match="confirm_episodes"):
+        CalibrationConfig(16, confirm_episodes=-1)

@@ -92,6 +92,8 @@ def benchmark(
     checkpoint: Annotated[list[str] | None, typer.Option(
         help="Run only these of the config's checkpoints, as paths from here (repeatable); "
              "adds a training seed to a sweep without re-running the others.")] = None,
+    disturbance: Annotated[list[str] | None, typer.Option(
+        help="Run only these of the config's disturbances (repeatable), e.g. the disturbed cells first.")] = None,
 ) -> None:
     """Calibrate, run {task × disturbance × rule × checkpoint × episode}, write tables and plots (resumable)."""
     from dataclasses import replace
@@ -102,11 +104,12 @@ def benchmark(
         cfg = BenchmarkConfig.from_yaml(config)
         overrides = {k: v for k, v in (("episodes", episodes), ("workers", workers),
                                        ("out", str(out) if out else None)) if v is not None}
-        if task or checkpoint:
+        if task or checkpoint or disturbance:
             try:
-                overrides["tasks"] = cfg.only(task, checkpoint).tasks
+                narrowed = cfg.only(task, checkpoint, disturbance)
             except ValueError as err:
                 raise ValueError(f"{config}: {err}") from None
+            overrides.update(tasks=narrowed.tasks, disturbances=narrowed.disturbances)
         cfg = replace(cfg, **overrides)
     except (FileNotFoundError, KeyError, ValueError) as err:
         typer.echo(f"error: {err}", err=True)

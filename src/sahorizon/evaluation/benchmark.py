@@ -48,16 +48,17 @@ from typing import Any
 from sahorizon.coherence import CoherenceConfig
 from sahorizon.config import check_fields, check_types, did_you_mean
 from sahorizon.envs.disturbance import DisturbanceConfig
-from sahorizon.evaluation.calibrate import NEVER, PROTOCOLS, CalibrationConfig, calibrate, calibrate_per_episode
+from sahorizon.evaluation.calibrate import (NEVER, PROTOCOLS, CalibrationConfig, calibrate, calibrate_per_episode,
+                                            calibration_key, current_rows, latest)
 from sahorizon.evaluation.evaluate import TEST_SEED_START
 from sahorizon.evaluation.jobs import EpisodeSpec, run_specs
 from sahorizon.evaluation.results import (Calibration, CalibrationKey, CalibrationRow, CellKey, EpisodeRow, RowLog,
-                                          calibration_log, episode_log, unique)
+                                          calibration_log, episode_log)
 from sahorizon.model_dir import write_text_atomic
 from sahorizon.outputs import BENCHMARK, guard_output
 from sahorizon.paths import project_path
 from sahorizon.progress import Progress, emit
-from sahorizon.rules import RULES, RuleSpec, get_rule
+from sahorizon.rules import RULES, RuleSpec, get_rule, rule_from_dict
 
 DEFAULT_RULES = ("fixed", "sa", "random")
 CONFIG_FILE = "config.yaml"
@@ -276,10 +277,20 @@ class BenchmarkConfig:
                                  **({"forecasters": {r: rel(p) for r, p in e.forecasters.items()}} if e.forecasters else {})}
                           for name, e in self.tasks.items()}}
 
-    def only(self, tasks: list[str] | None = None, checkpoints: list[str] | None = None) -> BenchmarkConfig:
-        """The same sweep restricted to some of its tasks and/or checkpoints (e.g. to add a training seed
-        without touching the others); every name must be in the config. A checkpoint is named as the
-        config resolved it or as a path from the working directory."""
+    def only(self, tasks: list[str] | None = None, checkpoints: list[str] | None = None,
+             disturbances: list[str] | None = None) -> BenchmarkConfig:
+        """The same sweep restricted to some of its tasks, checkpoints and/or disturbances (e.g. to add
+        a training seed without touching the others, or to run the disturbed cells first); every name
+        must be in the config. A checkpoint is named as the config resolved it or as a path from the
+        working directory."""
+        missing = [d for d in disturbances or () if d not in self.disturbances]
+        if missing:
+            raise ValueError(f"disturbances {missing} are not in the config ({', '.join(self.disturbances)})")
+        narrowed = replace(self, disturbances={k: v for k, v in self.disturbances.items() if k in disturbances}) \
+            if disturbances else self
+        return narrowed._only_models(tasks, checkpoints) if tasks or checkpoints else narrowed
+
+    def _only_models(self, tasks: list[str] | None, checkpoints: list[str] | None) -> BenchmarkConfig:
         known_paths = {project_path(c): c for entry in self.tasks.values() for c in entry.checkpoints}
         checkpoints = [known_paths.get(project_path(c), c) for c in checkpoints] if checkpoints else checkpoints
         missing = [t for t in tasks or () if t not in self.tasks]
@@ -321,14 +332,6 @@ def cells(cfg: BenchmarkConfig) -> list[CellKey]:
     return out
 
 
-def calibration_key(cell: CellKey) -> CalibrationKey | None:
-    """The calibration a cell's rule uses: its own (threshold rules), the one it copies (matched), or none."""
-    spec = get_rule(cell.rule)  # a variant (sa:x) is calibrated on its own; matched rules copy the plain rule
-    rule = {"threshold": cell.rule, "matched": spec.matched_to}.get(spec.calibration)
-    return None if rule is None else CalibrationKey(cell.task, cell.disturbance, cell.checkpoint, cell.horizon, rule,
-                                                    cell.coherence)
-
-
 def _base_spec(cfg: BenchmarkConfig, cell: CellKey, rule: str | None = None) -> EpisodeSpec:
     return EpisodeSpec(cell.task, cell.checkpoint, cfg.cell_rule(cell.task, rule or cell.rule, cell.horizon),
                        disturbance=cfg.disturbances[cell.disturbance], max_steps=cfg.max_steps,
@@ -337,16 +340,25 @@ def _base_spec(cfg: BenchmarkConfig, cell: CellKey, rule: str | None = None) -> 
 
 def run_calibrations(cfg: BenchmarkConfig, progress: Progress | None = None) -> dict[str, Calibration]:
     """The threshold of every calibrated cell (global protocol), by ``CalibrationKey.key()``;
-    cached in ``calibration.jsonl``."""
+    cached in ``calibration.jsonl``. A cached calibration measured on other seeds than the config's
+    calibration now names (e.g. ``confirm_episodes`` raised), or of a rule whose settings have changed
+    since (``rule_options``), is redone, starting at its threshold; the new row is appended and the
+    cell's rows made before stop counting (``current_rows``)."""
     log = calibration_log(cfg.out)
-    done = {row.key.key(): (row.key, row.calibration) for row in log.read()}
+    rows = latest(log.read())
+    done = {k: (row.key, row.calibration) for k, row in rows.items()}
+    seeds = list(cfg.calibration.seeds)
     wanted: dict[str, tuple[CalibrationKey, CellKey]] = {}  # one per key; matched cells share it
     for cell in cells(cfg):
         key = calibration_key(cell)
         if key is not None:
             wanted.setdefault(key.key(), (key, cell))
     for i, (name_key, (key, cell)) in enumerate(wanted.items()):
-        if name_key in done:
+        spec = _base_spec(cfg, cell, key.rule)
+        stale = done.get(name_key, (None, None))[1]
+        stored = rows[name_key].spec.get("rule") if name_key in rows else None
+        same_rule = stored is None or rule_from_dict(stored) == spec.rule
+        if stale is not None and list(stale.seeds) == seeds and same_rule:
             continue
         name = f"{cell.task}/{cell.disturbance}/{key.rule}{'' if key.coherence == 'none' else ' + ' + key.coherence}" \
                f"/T_avg {cell.horizon}"
@@ -354,10 +366,12 @@ def run_calibrations(cfg: BenchmarkConfig, progress: Progress | None = None) -> 
         cal_cfg = replace(cfg.calibration, target_avg_horizon=float(cell.horizon))
         known = [c for k, c in done.values() if (k.task, k.checkpoint, k.rule) == (key.task, key.checkpoint, key.rule)
                  and 0 < c.c_att < NEVER]
-        if known:  # same forecaster: start near a threshold already found (scaled by T_avg) rather than at 1
+        if stale is not None and 0 < stale.c_att < NEVER:  # recalibrating: start where it was
+            cal_cfg = replace(cal_cfg, initial_c_att=stale.c_att)
+        elif known:  # same forecaster: start near a threshold already found (scaled by T_avg) rather than at 1
             cal_cfg = replace(cal_cfg, initial_c_att=known[-1].c_att * cell.horizon / known[-1].target_avg_horizon)
-        spec = _base_spec(cfg, cell, key.rule)
-        result = calibrate(spec, cal_cfg, cfg.workers, cfg.threads, progress, "calibration tries")
+        result = calibrate(spec, cal_cfg, cfg.workers, cfg.threads, progress, "calibration tries",
+                           earlier=stale if same_rule else None)
         log.append(CalibrationRow(key, result, spec.identity()))
         done[name_key] = (key, result)
         emit(progress, "calibrate", i + 1, len(wanted), f"{name}: C_att {result.c_att:.4g}", unit="cell")
@@ -448,10 +462,15 @@ def run_benchmark(cfg: BenchmarkConfig, progress: Progress | None = None) -> Pat
 
 
 def _run_locked(cfg: BenchmarkConfig, out: Path, log: RowLog, progress: Progress | None) -> Path:
-    from sahorizon.evaluation.report import write_report
+    from sahorizon.evaluation.report import current, write_report
 
     calibrations = run_calibrations(cfg, progress)
-    done = {row.key() for row in log.read()}
+    cal_rows = calibration_log(out).read()
+    kept, stale = current_rows(log.read(), cal_rows)
+    if stale:
+        emit(progress, "superseded", stale, None, f"{stale} rows made before their cell was recalibrated: kept in "
+                                                  f"{log.path.name}, not counted", unit="row")
+    done = {row.key() for row in kept}
     todo = [(cell, spec) for cell, spec in episode_specs(cfg, calibrations) if (cell.key(), spec.seed) not in done]
     per_episode = [(c, s) for c, s in todo if c.protocol == "per-episode"]
     regular = [(c, s) for c, s in todo if c.protocol != "per-episode"]
@@ -476,5 +495,5 @@ def _run_locked(cfg: BenchmarkConfig, out: Path, log: RowLog, progress: Progress
         finally:
             pool.terminate()
             pool.join()
-    write_report(out, unique(log.read(), str(log.path)), calibration_log(out).read())
+    write_report(out, *current(log.read(), calibration_log(out).read(), str(log.path)))
     return out

@@ -17,6 +17,15 @@ offline proposal from what the try logged (``RuleSpec.propose_threshold``).
 In closed loop the map C_att -> mean T_a is monotone only on average (a different horizon
 changes the trajectory), so bisection may stop without meeting the tolerance; the result then
 says ``converged: false`` and keeps the closest C_att found.
+
+Twenty calibration episodes do not pin the mean T_a down to ``± 0.5``: on Lift the bootstrap
+standard deviation of the pooled mean over 20 episodes is 0.4 for SA undisturbed (short episodes,
+3-4 chunks each) and 0.6 under the moving cube, so a threshold that met the tolerance on 20 seeds
+missed it on 100 test seeds (17.2, 16.7). ``confirm_episodes`` adds a second stage: the threshold
+the bisection found on ``episodes`` seeds is measured on ``confirm_episodes`` more calibration
+seeds, pooled with the first; if the pooled mean misses the tolerance, the bisection goes on over
+all of them. Every episode is cached by (threshold, seed), so the first stage's episodes are never
+run twice.
 """
 
 from __future__ import annotations
@@ -28,8 +37,9 @@ from typing import Any
 import numpy as np
 
 from sahorizon.evaluation.jobs import EpisodeSpec, run_specs
-from sahorizon.evaluation.results import Calibration, EpisodeRow
+from sahorizon.evaluation.results import Calibration, CalibrationKey, CalibrationRow, CellKey, EpisodeRow
 from sahorizon.progress import Progress, emit
+from sahorizon.rules import get_rule, rule_from_dict
 from sahorizon.rules.threshold import Measure, bisect_threshold
 
 CALIBRATION_SEED_START = 300_000
@@ -45,20 +55,25 @@ class CalibrationConfig:
     initial_c_att: float | None = None  # None: probe first (see calibrate)
     episodes: int = 20
     seed_start: int = CALIBRATION_SEED_START
+    confirm_episodes: int = 0  # more calibration seeds the found threshold must also meet (pooled); 0: none
 
     def __post_init__(self) -> None:
         if self.target_avg_horizon < 1 or self.tolerance <= 0 or self.max_iterations < 1:
             raise ValueError("need target_avg_horizon >= 1, tolerance > 0 and max_iterations >= 1")
         if (self.initial_c_att is not None and self.initial_c_att <= 0) or self.episodes < 1 or self.seed_start < 0:
             raise ValueError("need initial_c_att > 0 (or None), episodes >= 1 and seed_start >= 0")
+        if self.confirm_episodes < 0:
+            raise ValueError(f"confirm_episodes must be >= 0, got {self.confirm_episodes}")
 
     @property
     def seeds(self) -> range:
-        return range(self.seed_start, self.seed_start + self.episodes)
+        """Every calibration seed a result is measured on: the bisection's, then the confirmation's."""
+        return range(self.seed_start, self.seed_start + self.episodes + self.confirm_episodes)
 
 
-def _pooled(rows: list[EpisodeRow]) -> tuple[float, list[int]]:
-    horizons = [int(c.exec_horizon) for r in rows for c in r.chunks]
+def _pooled(rows: list[EpisodeRow], earlier: list[int] = ()) -> tuple[float, list[int]]:
+    """Mean T_a over every chunk of ``rows`` (and ``earlier`` chunks' T_a, measured before)."""
+    horizons = [int(h) for h in earlier] + [int(c.exec_horizon) for r in rows for c in r.chunks]
     return (float(np.mean(horizons)) if horizons else float("nan")), horizons
 
 
@@ -68,19 +83,31 @@ def _check_calibrated(spec: EpisodeSpec) -> None:
 
 
 def calibrate(spec: EpisodeSpec, cfg: CalibrationConfig, workers: int = 1, threads: int = 1,
-              progress: Progress | None = None, name: str = "calibrate") -> Calibration:
+              progress: Progress | None = None, name: str = "calibrate",
+              earlier: Calibration | None = None) -> Calibration:
     """Global threshold for ``spec``'s rule (its current threshold is ignored) on the calibration seeds.
 
     ``progress`` gets an event named ``name`` after every closed-loop try (``done`` tries so far).
+    ``earlier``: this rule's bisection result on the first ``cfg.episodes`` seeds, from a run with
+    fewer confirmation episodes; its episodes are not run again (their chunks' T_a are pooled).
     """
     _check_calibrated(spec)
-    seeds = list(cfg.seeds)
+    cache: dict[tuple[float, int], EpisodeRow] = {}  # episodes are deterministic in (threshold, seed)
+    first = list(cfg.seeds)[: cfg.episodes]
+    reuse = earlier is not None and list(earlier.seeds) == first and 0 < earlier.c_att < NEVER
+    known: dict[float, list[int]] = {earlier.c_att: list(earlier.horizons)} if reuse else {}
 
-    def measure(c_att: float) -> tuple[float, list[int], list[EpisodeRow]]:
-        rule = spec.rule.with_threshold(c_att)
-        rows = list(run_specs([replace(spec, rule=rule, seed=s) for s in seeds], workers, threads))
-        mean, horizons = _pooled(rows)
-        return mean, horizons, rows
+    def measure_on(seeds: list[int]) -> Measure:
+        def measure(c_att: float) -> tuple[float, list[int], list[EpisodeRow]]:
+            rule = spec.rule.with_threshold(c_att)
+            skip = first if c_att in known else []
+            todo = [s for s in seeds if (c_att, s) not in cache and s not in skip]
+            for row in run_specs([replace(spec, rule=rule, seed=s) for s in todo], workers, threads):
+                cache[(c_att, row.seed)] = row
+            rows = [cache[(c_att, s)] for s in seeds if s not in skip]
+            mean, horizons = _pooled(rows, known.get(c_att, []) if skip else [])
+            return mean, horizons, rows
+        return measure
 
     tries: list[int] = []
 
@@ -88,9 +115,18 @@ def calibrate(spec: EpisodeSpec, cfg: CalibrationConfig, workers: int = 1, threa
         tries.append(1)
         emit(progress, name, len(tries), None, f"C_att {c_att:.4g} -> mean T_a {mean:.2f}", unit="")
 
-    result, _ = _probe_then_bisect(measure, spec, cfg, tried)
-    result.seeds = seeds
-    return result
+    if reuse:
+        result = earlier
+    else:
+        result, _ = _probe_then_bisect(measure_on(first), spec, replace(cfg, confirm_episodes=0), tried)
+        result.seeds = first
+    if cfg.confirm_episodes == 0 or not 0 < result.c_att < NEVER:  # nothing to confirm: out of reach
+        return result
+    seeds = list(cfg.seeds)
+    confirmed, _ = _probe_then_bisect(measure_on(seeds), spec, replace(cfg, initial_c_att=result.c_att), tried)
+    confirmed.history = result.history + confirmed.history
+    confirmed.seeds = seeds
+    return confirmed
 
 
 def _propose(spec: EpisodeSpec, rows: list[EpisodeRow], target: float) -> float | None:
@@ -152,3 +188,44 @@ def calibrate_per_episode(spec: EpisodeSpec, seeds: Iterable[int], cfg: Calibrat
         row.calibration = calibration.to_dict()
         rows.append(row)
     return rows
+
+
+# ------------------------------------------------------------------ which rows a calibration backs
+def calibration_key(cell: CellKey) -> CalibrationKey | None:
+    """The calibration a cell's rule uses: its own (threshold rules), the one it copies (matched), or none."""
+    spec = get_rule(cell.rule)  # a variant (sa:x) is calibrated on its own; matched rules copy the plain rule
+    rule = {"threshold": cell.rule, "matched": spec.matched_to}.get(spec.calibration)
+    return None if rule is None else CalibrationKey(cell.task, cell.disturbance, cell.checkpoint, cell.horizon, rule,
+                                                    cell.coherence)
+
+
+def latest(calibrations: Iterable[CalibrationRow]) -> dict[str, CalibrationRow]:
+    """The last calibration written for each key (a recalibration is appended, never overwrites)."""
+    return {row.key.key(): row for row in calibrations}
+
+
+def superseded(row: EpisodeRow, calibrations: dict[str, CalibrationRow]) -> bool:
+    """Whether a benchmark row was made at a threshold (or matched pool), or with rule settings, its
+    cell's latest calibration no longer gives: the cell was recalibrated after it ran. Such rows stay
+    in the file but are not counted (nor treated as done). Rows of uncalibrated rules, of the per-episode
+    protocol, of a calibration not in ``calibrations`` or without a spec are current."""
+    if row.cell is None or row.cell.protocol != "global" or not row.spec.get("rule"):
+        return False
+    key = calibration_key(row.cell)
+    cal = calibrations.get(key.key()) if key is not None else None
+    if cal is None:
+        return False
+    rule = rule_from_dict(row.spec["rule"])
+    if rule.calibration != "threshold":
+        return rule.matched(cal.calibration.horizons) != rule
+    # the calibrated spec's other settings too (e.g. the oracle's far horizon changed, same key)
+    calibrated = rule_from_dict(cal.spec["rule"]) if cal.spec.get("rule") else rule
+    return calibrated.with_threshold(cal.calibration.c_att) != rule
+
+
+def current_rows(rows: Iterable[EpisodeRow], calibrations: Iterable[CalibrationRow]) -> tuple[list[EpisodeRow], int]:
+    """``rows`` without the superseded ones (:func:`superseded`), and how many were left out."""
+    cals = latest(calibrations)
+    rows = list(rows)
+    kept = [r for r in rows if not superseded(r, cals)]
+    return kept, len(rows) - len(kept)

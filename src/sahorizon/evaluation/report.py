@@ -15,11 +15,12 @@ from __future__ import annotations
 import csv
 import math
 from collections import defaultdict
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
+from sahorizon.evaluation.calibrate import current_rows, latest
 from sahorizon.evaluation.evaluate import wilson_interval
 from sahorizon.evaluation.results import CalibrationRow, EpisodeRow, calibration_log, episode_log, unique
 from sahorizon.evaluation.stats import mcnemar_exact, pair, paired_interval
@@ -169,6 +170,10 @@ def markdown_table(summaries: list[CellSummary], diffs: list[Difference]) -> str
                      f"| [{s.ci95[0]:.2f}, {s.ci95[1]:.2f}] | {s.episodes} ({s.checkpoints} ckpt) "
                      f"| {s.mean_exec_horizon:.2f}{off} | {s.samplings_per_episode:.1f} "
                      f"| {'–' if np.isnan(s.trigger_exec_horizon) else f'{s.trigger_exec_horizon:.1f}'} |")
+    missed = {(s.task, s.disturbance, s.horizon, s.rule if s.protocol == "global" else f"{s.rule} ({s.protocol})")
+              for s in summaries if off_target(s)}
+    diffs = [replace(d, rule=f"{d.rule} (off target)") if (d.task, d.disturbance, d.horizon, d.rule) in missed else d
+             for d in diffs]  # not a comparison at equal cost: marked, as in the table above
     if diffs and all(d.paired for d in diffs):
         lines += ["", "| task | disturbance | T_avg | rule − fixed | paired difference | 95 % CI (Newcombe, paired) "
                   "| McNemar exact p | pairs |", "|---|---|---|---|---|---|---|---|"]
@@ -275,8 +280,17 @@ def coherence_table(rows: list[EpisodeRow]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def current(rows: list[EpisodeRow], calibrations: list[CalibrationRow],
+            where: str | None = None) -> tuple[list[EpisodeRow], list[CalibrationRow]]:
+    """What a report counts: one row per cell and seed, none made at a threshold its cell's latest
+    calibration has replaced (those stay in the file), and the latest calibration of each key."""
+    kept, _ = current_rows(rows, calibrations)
+    return unique(kept, where), list(latest(calibrations).values())
+
+
 def load_rows(directory: str | Path) -> tuple[list[EpisodeRow], list[CalibrationRow]]:
-    """A benchmark folder's episode rows (one per cell and seed) and calibration rows."""
+    """A benchmark folder's current episode rows (one per cell and seed, :func:`current`) and its
+    latest calibration rows."""
     directory = Path(directory)
     log = episode_log(directory)
     if not log.exists():
@@ -286,7 +300,7 @@ def load_rows(directory: str | Path) -> tuple[list[EpisodeRow], list[Calibration
         if row.cell is None:
             raise ValueError(f"{where}: an episode row without a benchmark cell (an eval result?)")
         rows.append(row)
-    return unique(rows), calibration_log(directory).read()
+    return current(rows, calibration_log(directory).read())
 
 
 def report_markdown(rows: list[EpisodeRow], calibrations: list[CalibrationRow], title: str | None = None) -> str:
