@@ -24,6 +24,9 @@ rule_options:
   # points undisturbed, because 32-step chunks cost this policy success wherever they run
   oracle: {radius: 0.10, lookahead: true, open_only: true, far: 24}
 pareto: {exec_horizons: [4, 8, 32]}
+# the headline pairs (each rule vs fixed 16, disturbed) to a paired half-width of 0.05: the first 100 pairs
+# under the moving cube disagreed on 15-19 % of seeds, which asks for 231-291 pairs (report's last column)
+headline: {episodes: 300, disturbances: [moving, jumping]}
 workers: 2
 threads: 1
 disturbances:

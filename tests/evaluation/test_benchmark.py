@@ -334,3 +334,23 @@ def test_recalibrating_on_more_seeds_supersedes_the_old_rows_without_overwriting
     assert len(after.splitlines()) - len(before.splitlines()) == len(stale)  # each stale row rerun once
     assert run_benchmark(more) and (out / "results.jsonl").read_text() == after  # and then it is done
     assert "| 2 (1 ckpt) |" in (out / "table.md").read_text()
+
+
+def test_headline_cells_get_more_seeds_the_same_for_every_rule(tmp_path):
+    cfg = BenchmarkConfig.from_dict({
+        "out": "x", "rules": ["fixed", "oracle"], "episodes": 3, "target_avg_horizon": 16,
+        "pareto": {"exec_horizons": [4]}, "headline": {"episodes": 5, "disturbances": ["moving"]},
+        "disturbances": {"none": {"kind": "none"}, "moving": {"kind": "moving"}},
+        "tasks": {"lift": {"checkpoints": ["c"]}}})
+    seeds = {(c.disturbance, c.rule, c.horizon): len(cfg.cell_seeds(c)) for c in cells(cfg)}
+    assert seeds == {("none", "fixed", 16): 3, ("none", "oracle", 16): 3, ("none", "fixed", 4): 3,
+                     ("moving", "fixed", 16): 5, ("moving", "oracle", 16): 5, ("moving", "fixed", 4): 3}
+    assert cfg.seeds == range(100000, 100005)
+    assert BenchmarkConfig.from_dict(cfg.to_dict()) == cfg
+    base = {"out": "x", "rules": ["fixed"], "episodes": 3, "tasks": {"lift": {"checkpoints": ["c"]}}}
+    for headline, message in (({"episodes": 5, "disturbances": ["moving"]}, r"headline.disturbances \['moving'\]"),
+                              ({"episodes": 2, "disturbances": ["none"]}, r"headline.episodes \(2\) must be at least"),
+                              ({"episode": 5}, "did you mean 'episodes'"),
+                              ({"episodes": "many", "disturbances": []}, "headline.episodes: expected a whole number")):
+        with pytest.raises(ValueError, match=message):
+            BenchmarkConfig.from_dict({**base, "headline": headline})

@@ -85,3 +85,24 @@ def test_confirmation_seeds_follow_the_bisection_seeds():
     assert cfg.seeds == range(300_000, 300_080)
     with pytest.raises(ValueError, match="confirm_episodes"):
         CalibrationConfig(16, confirm_episodes=-1)
+
+
+def test_calibration_episodes_are_stored_and_a_rerun_resumes_from_them(tiny_sa_run, tmp_path):
+    """Real Lift episodes with the tiny policy: every try's episodes go to the store as they finish, and a
+    second calibration (an interrupted run resumed) reads them back instead of running them again."""
+    from sahorizon.evaluation.calibrate import calibrate
+    from sahorizon.evaluation.jobs import EpisodeSpec
+    from sahorizon.evaluation.results import episode_log
+    from sahorizon.rules import SASpec
+
+    checkpoint, forecaster = tiny_sa_run
+    spec = EpisodeSpec("lift", str(checkpoint), SASpec(str(forecaster)), max_steps=16)
+    cfg = CalibrationConfig(4, tolerance=0.5, max_iterations=3, episodes=1, confirm_episodes=1)
+    store = episode_log(tmp_path, "calibration_episodes.jsonl")
+    first = calibrate(spec, cfg, store=store)
+    written = store.path.read_text()
+    tries = len(first.history)
+    assert len(written.splitlines()) >= tries  # one episode per try at least, two once confirming
+    again = calibrate(spec, cfg, store=store)
+    assert store.path.read_text() == written  # nothing run twice
+    assert again == first

@@ -128,6 +128,10 @@ class BenchmarkConfig:
     workers: int = 1
     threads: int = 1
     max_steps: int | None = None  # None: each task's episode limit (shorter only for smoke runs)
+    # the headline pairs (every rule at T_avg, in these disturbances) get more test episodes, the same
+    # seeds for every rule, so their paired half-width reaches the one wanted (stats.episodes_for_half_width)
+    headline_episodes: int = 0
+    headline_disturbances: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         from sahorizon.tasks import get_task
@@ -150,13 +154,26 @@ class BenchmarkConfig:
             raise ValueError(f"protocol must be one of {', '.join(PROTOCOLS)}, got {self.protocol!r}")
         if self.episodes < 1 or self.workers < 1 or self.threads < 1 or self.target_avg_horizon < 1:
             raise ValueError("episodes, workers, threads and target_avg_horizon must be >= 1")
+        missing = [d for d in self.headline_disturbances if d not in self.disturbances]
+        if missing:
+            raise ValueError(f"headline.disturbances {missing} are not in the config ({', '.join(self.disturbances)})")
+        if self.headline_disturbances and self.headline_episodes < self.episodes:
+            raise ValueError(f"headline.episodes ({self.headline_episodes}) must be at least episodes ({self.episodes})")
         overlap = set(self.seeds) & set(self.calibration.seeds)
         if overlap:
             raise ValueError(f"test and calibration seeds overlap (e.g. {min(overlap)}); keep them apart")
 
     @property
     def seeds(self) -> range:
-        return range(self.seed_start, self.seed_start + self.episodes)
+        """Every test seed a cell may run (a headline cell's are the longest list)."""
+        return range(self.seed_start, self.seed_start + max(self.episodes, self.headline_episodes))
+
+    def cell_seeds(self, cell: CellKey) -> range:
+        """A cell's test seeds: ``headline_episodes`` of them for a rule at T_avg in a headline disturbance
+        (fixed at T_avg, the rules' partner, included), ``episodes`` for the rest."""
+        headline = cell.disturbance in self.headline_disturbances and cell.horizon == self.target_avg_horizon \
+            and cell.rule in self.rules
+        return range(self.seed_start, self.seed_start + (self.headline_episodes if headline else self.episodes))
 
     def rule_settings(self, task: str, rule: str) -> dict[str, Any]:
         """What a rule's spec is made from: the task's forecaster (its ``forecasters[rule]`` for a
@@ -172,7 +189,8 @@ class BenchmarkConfig:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> BenchmarkConfig:
         data = dict(data)
-        known = set(cls.__dataclass_fields__) | {"pareto", "name"}
+        known = (set(cls.__dataclass_fields__) - {"headline_episodes", "headline_disturbances"}) | \
+            {"pareto", "headline", "name"}
         unknown = set(data) - known
         if unknown:
             raise ValueError(f"unknown benchmark settings {sorted(unknown)}; known: {sorted(known)}")
@@ -227,6 +245,19 @@ class BenchmarkConfig:
                 raise ValueError(f"pareto.{key}: expected a list of whole numbers, got {value!r}")
         data["pareto_exec_horizons"] = tuple(pareto.get("exec_horizons", ()))
         data["pareto_target_avg_horizons"] = tuple(pareto.get("target_avg_horizons", ()))
+        headline = data.pop("headline", None) or {}
+        if not isinstance(headline, dict):
+            raise ValueError(f"headline: expected {{episodes: N, disturbances: [...]}}, got {headline!r}")
+        for key in headline:
+            if key not in ("episodes", "disturbances"):
+                raise ValueError(f"headline: unknown setting {key!r}{did_you_mean(key, ('episodes', 'disturbances'))}")
+        if headline:
+            episodes, names = headline.get("episodes"), headline.get("disturbances")
+            if not isinstance(episodes, int) or isinstance(episodes, bool):
+                raise ValueError(f"headline.episodes: expected a whole number, got {episodes!r}")
+            if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+                raise ValueError(f"headline.disturbances: expected a list of disturbance names, got {names!r}")
+            data["headline_episodes"], data["headline_disturbances"] = episodes, tuple(names)
         if "rules" in data:
             if not isinstance(data["rules"], list) or not all(isinstance(r, str) for r in data["rules"]):
                 raise ValueError(f"rules must be a list of rule names ({', '.join(RULES)}), got {data['rules']!r}")
@@ -270,6 +301,8 @@ class BenchmarkConfig:
                 "calibration": cal, "protocol": self.protocol, "gamma": self.gamma, "t_min": self.t_min,
                 "pareto": {"exec_horizons": list(self.pareto_exec_horizons),
                            "target_avg_horizons": list(self.pareto_target_avg_horizons)},
+                **({"headline": {"episodes": self.headline_episodes, "disturbances": list(self.headline_disturbances)}}
+                   if self.headline_disturbances else {}),
                 "workers": self.workers, "threads": self.threads, "max_steps": self.max_steps,
                 "disturbances": {name: d.to_dict() for name, d in self.disturbances.items()},
                 "coherence": {name: c.to_dict() for name, c in self.coherence.items()},
@@ -338,6 +371,9 @@ def _base_spec(cfg: BenchmarkConfig, cell: CellKey, rule: str | None = None) -> 
                        coherence=cfg.coherence[cell.coherence])
 
 
+CALIBRATION_EPISODES = "calibration_episodes.jsonl"  # every calibration try's episodes, so a killed run resumes
+
+
 def run_calibrations(cfg: BenchmarkConfig, progress: Progress | None = None) -> dict[str, Calibration]:
     """The threshold of every calibrated cell (global protocol), by ``CalibrationKey.key()``;
     cached in ``calibration.jsonl``. A cached calibration measured on other seeds than the config's
@@ -371,7 +407,7 @@ def run_calibrations(cfg: BenchmarkConfig, progress: Progress | None = None) -> 
         elif known:  # same forecaster: start near a threshold already found (scaled by T_avg) rather than at 1
             cal_cfg = replace(cal_cfg, initial_c_att=known[-1].c_att * cell.horizon / known[-1].target_avg_horizon)
         result = calibrate(spec, cal_cfg, cfg.workers, cfg.threads, progress, "calibration tries",
-                           earlier=stale if same_rule else None)
+                           earlier=stale if same_rule else None, store=episode_log(cfg.out, CALIBRATION_EPISODES))
         log.append(CalibrationRow(key, result, spec.identity()))
         done[name_key] = (key, result)
         emit(progress, "calibrate", i + 1, len(wanted), f"{name}: C_att {result.c_att:.4g}", unit="cell")
@@ -388,7 +424,7 @@ def episode_specs(cfg: BenchmarkConfig, calibrations: dict[str, Calibration]) ->
             rule = spec.rule.with_threshold(cal.c_att) if spec.rule.calibration == "threshold" else \
                 spec.rule.matched(cal.horizons)
             spec = spec.with_rule(rule)
-        out.extend((cell, spec.with_seed(s)) for s in cfg.seeds)
+        out.extend((cell, spec.with_seed(s)) for s in cfg.cell_seeds(cell))
     return out
 
 

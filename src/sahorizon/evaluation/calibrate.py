@@ -30,6 +30,7 @@ run twice.
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, replace
 from typing import Any
@@ -37,7 +38,7 @@ from typing import Any
 import numpy as np
 
 from sahorizon.evaluation.jobs import EpisodeSpec, run_specs
-from sahorizon.evaluation.results import Calibration, CalibrationKey, CalibrationRow, CellKey, EpisodeRow
+from sahorizon.evaluation.results import Calibration, CalibrationKey, CalibrationRow, CellKey, EpisodeRow, RowLog
 from sahorizon.progress import Progress, emit
 from sahorizon.rules import get_rule, rule_from_dict
 from sahorizon.rules.threshold import Measure, bisect_threshold
@@ -84,15 +85,18 @@ def _check_calibrated(spec: EpisodeSpec) -> None:
 
 def calibrate(spec: EpisodeSpec, cfg: CalibrationConfig, workers: int = 1, threads: int = 1,
               progress: Progress | None = None, name: str = "calibrate",
-              earlier: Calibration | None = None) -> Calibration:
+              earlier: Calibration | None = None, store: RowLog | None = None) -> Calibration:
     """Global threshold for ``spec``'s rule (its current threshold is ignored) on the calibration seeds.
 
     ``progress`` gets an event named ``name`` after every closed-loop try (``done`` tries so far).
     ``earlier``: this rule's bisection result on the first ``cfg.episodes`` seeds, from a run with
     fewer confirmation episodes; its episodes are not run again (their chunks' T_a are pooled).
+    ``store``: a row file every calibration episode is appended to as it finishes, and read back
+    (by spec and seed) before running one, so an interrupted calibration resumes where it stopped.
     """
     _check_calibrated(spec)
     cache: dict[tuple[float, int], EpisodeRow] = {}  # episodes are deterministic in (threshold, seed)
+    stored = {(json.dumps(r.spec, sort_keys=True), r.seed): r for r in store.read()} if store and store.exists() else {}
     first = list(cfg.seeds)[: cfg.episodes]
     reuse = earlier is not None and list(earlier.seeds) == first and 0 < earlier.c_att < NEVER
     known: dict[float, list[int]] = {earlier.c_att: list(earlier.horizons)} if reuse else {}
@@ -102,8 +106,14 @@ def calibrate(spec: EpisodeSpec, cfg: CalibrationConfig, workers: int = 1, threa
             rule = spec.rule.with_threshold(c_att)
             skip = first if c_att in known else []
             todo = [s for s in seeds if (c_att, s) not in cache and s not in skip]
+            identity = json.dumps(replace(spec, rule=rule).identity(), sort_keys=True) if stored else ""
+            for s in [s for s in todo if (identity, s) in stored]:
+                cache[(c_att, s)] = stored[(identity, s)]
+            todo = [s for s in todo if (c_att, s) not in cache]
             for row in run_specs([replace(spec, rule=rule, seed=s) for s in todo], workers, threads):
                 cache[(c_att, row.seed)] = row
+                if store is not None:
+                    store.append(row)
             rows = [cache[(c_att, s)] for s in seeds if s not in skip]
             mean, horizons = _pooled(rows, known.get(c_att, []) if skip else [])
             return mean, horizons, rows

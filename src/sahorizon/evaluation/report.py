@@ -23,12 +23,13 @@ import numpy as np
 from sahorizon.evaluation.calibrate import current_rows, latest
 from sahorizon.evaluation.evaluate import wilson_interval
 from sahorizon.evaluation.results import CalibrationRow, EpisodeRow, calibration_log, episode_log, unique
-from sahorizon.evaluation.stats import mcnemar_exact, pair, paired_interval
+from sahorizon.evaluation.stats import episodes_for_half_width, mcnemar_exact, pair, paired_interval
 from sahorizon.execution import ChunkRecord
 from sahorizon.rules import RULES, base_rule
 
 
 ON_TARGET = 0.5  # steps: how far a calibrated cell's achieved mean T_a may lie from its T_avg
+POWER_HALF_WIDTH = 0.05  # the paired half-width issue G asks of the headline pairs ("pairs for" column)
 
 
 @dataclass
@@ -64,6 +65,13 @@ class Difference:
     ci95: tuple[float, float]
     pairs: int = 0  # episodes paired by (checkpoint, seed); 0: the cells share no seeds
     p_value: float = float("nan")  # exact McNemar, paired only
+    discordance: float = float("nan")  # share of pairs the two rules disagree on, paired only
+
+    def pairs_for(self, half_width: float = POWER_HALF_WIDTH) -> int | None:
+        """Pairs for a 95 % half-width of ``half_width``, with these pairs as the pilot (paired only)."""
+        if not self.paired:
+            return None
+        return episodes_for_half_width(self.discordance, half_width, self.difference)
 
     @property
     def paired(self) -> bool:
@@ -152,7 +160,7 @@ def differences(summaries: list[CellSummary], rows: list[EpisodeRow] | None = No
         if mine and theirs and mine.keys() == theirs.keys():
             counts = pair(mine, theirs)
             out.append(Difference(s.task, s.disturbance, s.horizon, label, counts.difference, paired_interval(counts),
-                                  counts.n, mcnemar_exact(counts)))
+                                  counts.n, mcnemar_exact(counts), counts.discordance))
         else:
             out.append(Difference(s.task, s.disturbance, s.horizon, label, s.rate - base.rate,
                                   newcombe_interval(s.successes, s.episodes, base.successes, base.episodes)))
@@ -176,10 +184,12 @@ def markdown_table(summaries: list[CellSummary], diffs: list[Difference]) -> str
              for d in diffs]  # not a comparison at equal cost: marked, as in the table above
     if diffs and all(d.paired for d in diffs):
         lines += ["", "| task | disturbance | T_avg | rule − fixed | paired difference | 95 % CI (Newcombe, paired) "
-                  "| McNemar exact p | pairs |", "|---|---|---|---|---|---|---|---|"]
+                  f"| McNemar exact p | pairs | discordant | pairs for ±{POWER_HALF_WIDTH:.2f} |",
+                  "|---|---|---|---|---|---|---|---|---|---|"]
         for d in diffs:
             lines.append(f"| {d.task} | {d.disturbance} | {d.horizon} | {d.rule} | {d.difference:+.2f} "
-                         f"| [{d.ci95[0]:+.2f}, {d.ci95[1]:+.2f}] | {d.p_value:.3g} | {d.pairs} |")
+                         f"| [{d.ci95[0]:+.2f}, {d.ci95[1]:+.2f}] | {d.p_value:.3g} | {d.pairs} | {d.discordance:.2f} "
+                         f"| {d.pairs_for()} |")
     elif diffs:
         lines += ["", "| task | disturbance | T_avg | rule − fixed | difference | 95 % CI (Newcombe) | paired |",
                   "|---|---|---|---|---|---|---|"]
