@@ -50,6 +50,10 @@ class EstimatorConfig:
     ``min_gain``: relative held-out DSM gain of conditional over unconditional that a σ needs
     (besides being two standard errors above zero): a gain of a few tenths of a percent at the
     smallest σ is within the fit's noise, and SA read there is dominated by score error.
+    ``jacobian_penalty``: weight of a smoothness term added to the denoising loss,
+    :meth:`~sahorizon.attention.score.ScoreNet.jacobian_penalty` on ``jacobian_rows`` rows of each
+    batch (the SA paper's authors regularise their score model so; their exact term is not public,
+    so this is our reading: Jacobian regularisation of the network's output in its input). 0: off.
     """
 
     hidden: int = 512
@@ -70,6 +74,8 @@ class EstimatorConfig:
     obs_min_range: float | tuple[float, ...] = 1e-3
     action_min_range: float | tuple[float, ...] = 0.02
     ema_decay: float = 0.999
+    jacobian_penalty: float = 0.0
+    jacobian_rows: int = 64
     threads: int = 2
 
     def __post_init__(self) -> None:
@@ -78,7 +84,7 @@ class EstimatorConfig:
             value = getattr(self, name)
             if isinstance(value, (list, tuple, np.ndarray)):
                 object.__setattr__(self, name, tuple(float(v) for v in value))
-        for name in ("hidden", "depth", "steps", "batch_size", "heldout_noise_draws", "threads"):
+        for name in ("hidden", "depth", "steps", "batch_size", "heldout_noise_draws", "threads", "jacobian_rows"):
             if getattr(self, name) < 1:
                 raise ValueError(f"EstimatorConfig.{name} must be >= 1, got {getattr(self, name)}")
         if not 0.0 <= self.null_prob < 1.0:
@@ -87,6 +93,8 @@ class EstimatorConfig:
             raise ValueError(f"valid_fraction must be in (0, 1), got {self.valid_fraction}")
         if not self.sigma_grid or any(not self.sigma_min <= s <= self.sigma_max for s in self.sigma_grid):
             raise ValueError(f"sigma_grid {self.sigma_grid} must be non-empty and inside [{self.sigma_min}, {self.sigma_max}]")
+        if self.jacobian_penalty < 0:
+            raise ValueError(f"jacobian_penalty must be >= 0, got {self.jacobian_penalty}")
         if self.label_sigma is not None and self.label_sigma <= 0:
             raise ValueError(f"label_sigma must be positive, got {self.label_sigma}")
         if self.lr <= 0 or self.weight_decay < 0 or self.warmup_steps < 0 or not 0 <= self.ema_decay < 1:

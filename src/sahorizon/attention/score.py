@@ -112,12 +112,29 @@ class ScoreNet(nn.Module):
         c_skip = sd**2 / (s**2 + sd**2)
         c_out = s * sd / (s**2 + sd**2).sqrt()
         c_in = 1.0 / (s**2 + sd**2).sqrt()
+        return c_skip * x + c_out * self.network(c_in * x, sigma, cond, use_cond)
+
+    def network(self, u: torch.Tensor, sigma: torch.Tensor, cond: torch.Tensor | None = None,
+                use_cond: torch.Tensor | None = None) -> torch.Tensor:
+        """``F(u; σ, c)`` ``(B, obs_dim)``, the learned part of ``D`` on the scaled input ``u = c_in x``."""
         ctx = self._context(sigma, cond, use_cond)
-        h = self.inp(c_in * x)
+        h = self.inp(u)
         for block, film in zip(self.blocks, self.film):
             scale, shift = film(ctx).chunk(2, dim=-1)
             h = h + block(h) * (1 + scale) + shift
-        return c_skip * x + c_out * self.out(h)
+        return self.out(h)
+
+    def jacobian_penalty(self, x: torch.Tensor, sigma: torch.Tensor, cond: torch.Tensor | None,
+                         use_cond: torch.Tensor | None = None, generator: torch.Generator | None = None) -> torch.Tensor:
+        """``E ||∂F/∂u||_F² / obs_dim`` at the noisy inputs ``x`` ``(B, obs_dim)``: how steeply the learned
+        field bends with the observation, by Hutchinson's estimator (one Gaussian probe per row,
+        ``||(∂F/∂u)ᵀ v||²``), differentiable in the weights. A scalar."""
+        sd = self.config.sigma_data
+        u = (x / (sigma[:, None] ** 2 + sd**2).sqrt()).detach().requires_grad_(True)
+        out = self.network(u, sigma, cond, use_cond)
+        probe = torch.randn(out.shape, generator=generator)
+        (grad,) = torch.autograd.grad((out * probe).sum(), u, create_graph=True)
+        return (grad**2).sum(dim=-1).mean() / out.shape[-1]
 
     def score(self, x: torch.Tensor, sigma: torch.Tensor, cond: torch.Tensor | None = None,
               use_cond: torch.Tensor | None = None) -> torch.Tensor:

@@ -35,6 +35,8 @@ def scores(
     lr: Annotated[float, typer.Option(help="Peak AdamW learning rate.")] = 1e-3,
     weight_decay: Annotated[float, typer.Option(help="AdamW weight decay (regularises the conditional fit).")] = 1e-4,
     label_sigma: Annotated[float | None, typer.Option(help="Read SA at this σ instead of choosing it on held-out demos.")] = None,
+    jacobian_penalty: Annotated[float, typer.Option(help="Weight of a Jacobian smoothness term on the score network "
+                                                    "(the SA authors' regime, our reading; 0: off).")] = 0.0,
     folds: Annotated[int, typer.Option(help="Cross-fit K > 1 models (OUT/fold_<k>): each demo is labelled by a model "
                                        "that did not train on it (K x the training time).")] = 1,
     seed: Annotated[int, typer.Option(help="Training seed (fold k uses seed + k).")] = 0,
@@ -49,7 +51,8 @@ def scores(
 
     try:
         est = EstimatorConfig(hidden=hidden, depth=depth, steps=steps, batch_size=batch_size, lr=lr,
-                              weight_decay=weight_decay, label_sigma=label_sigma, threads=threads)
+                              weight_decay=weight_decay, label_sigma=label_sigma, jacobian_penalty=jacobian_penalty,
+                              threads=threads)
         cfg = ScoreTrainConfig(str(data), str(out), tuple(str(p) for p in extra_data or ()), window, seed, est,
                                folds=folds)
     except ValueError as err:

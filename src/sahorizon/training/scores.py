@@ -112,7 +112,13 @@ def fit_estimator(
         sigma = net.sample_sigma(config.batch_size, generator)
         noise = torch.randn(config.batch_size, net_cfg.obs_dim, generator=generator)
         use_cond = torch.rand(config.batch_size, generator=generator) >= config.null_prob
-        return net.dsm_loss(x_train[idx], sigma, noise, c_train[idx], use_cond)
+        loss = net.dsm_loss(x_train[idx], sigma, noise, c_train[idx], use_cond)
+        if config.jacobian_penalty > 0:
+            k = min(config.jacobian_rows, config.batch_size)
+            noisy = x_train[idx[:k]] + sigma[:k, None] * noise[:k]
+            loss = loss + config.jacobian_penalty * net.jacobian_penalty(noisy, sigma[:k], c_train[idx[:k]],
+                                                                         use_cond[:k], generator)
+        return loss
 
     loop_cfg = LoopConfig(steps=config.steps, lr=config.lr, weight_decay=config.weight_decay,
                           warmup_steps=config.warmup_steps, schedule="warmup-cosine", ema="score",
