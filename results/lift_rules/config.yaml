@@ -13,12 +13,14 @@ rule_options:
     radius: 0.1
     lookahead: true
     open_only: true
+    far: 24
 calibration:
   tolerance: 0.5
   max_iterations: 16
   initial_c_att: null
   episodes: 20
   seed_start: 300000
+  confirm_episodes: 60
 protocol: global
 gamma: 0.5
 t_min: 1
@@ -28,16 +30,15 @@ pareto:
   - 8
   - 32
   target_avg_horizons: []
-workers: 2
+headline:
+  episodes: 300
+  disturbances:
+  - moving
+  - jumping
+workers: 1
 threads: 1
 max_steps: null
 disturbances:
-  none:
-    kind: none
-    trigger_distance: 0.06
-    speed: 0.05
-    magnitude: 0.06
-    seed: 0
   moving:
     kind: moving
     trigger_distance: 0.06
