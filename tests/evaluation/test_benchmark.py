@@ -47,6 +47,7 @@ def test_benchmark_runs_resumes_and_reports(tiny_sa_run, tmp_path):
     table = (out / "table.md").read_text()
     assert "| lift | jumping | sa | 4 |" in table and "rule − fixed" in table
     assert "calibration seeds 300000–300000 (global protocol)" in table
+    assert all(r["episode_seconds"] > 0 for r in rows) and "core-hours for the 16 timed episodes." in table
     assert (out / "table.csv").read_text().count("\n") == 1 + 8
     for name in ("sa_episode_lift_jumping.png", "horizons_lift_none.png", "pareto_lift.png"):
         assert (out / "plots" / name).read_bytes()[:4] == b"\x89PNG"

@@ -323,6 +323,10 @@ def report_markdown(rows: list[EpisodeRow], calibrations: list[CalibrationRow], 
         cal_seeds = sorted({s for c in calibrations for s in c.calibration.seeds})
         protocols = sorted({r.cell.protocol for r in rows if calibration_rule(r.cell.rule)} or {"global"})
         text += f"; calibration seeds {_seed_range(cal_seeds)} ({', '.join(protocols)} protocol)"
+    timed = [r.episode_seconds for r in rows if r.episode_seconds is not None]
+    if timed:  # what the rows cost: one worker process (one core, one torch thread) per episode
+        text += (f"; {sum(timed) / 3600:.1f} core-hours for the {len(timed)} timed episodes"
+                 f"{'' if len(timed) == len(rows) else ' (older rows carry no time)'}")
     header = ([f"# Benchmark {title}", ""] if title else []) + [text + "."]
     if calibrations:
         header.append("")

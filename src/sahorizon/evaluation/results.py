@@ -118,6 +118,7 @@ class EpisodeResult:
     mean_sample_seconds: float
     chunks: list[ChunkRecord] = field(default_factory=list)
     meta: dict[str, Any] = field(default_factory=dict)  # e.g. meta["disturbance"]: what the disturbance did
+    episode_seconds: float | None = None  # wall clock of reset + every step (one core); None in older rows
 
     @property
     def trigger_step(self) -> int | None:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import torch
 
@@ -26,6 +28,7 @@ def rollout(env: Env, policy: ChunkPolicy, rule: HorizonRule, seed: int,
     """
     limit = env.max_steps if max_steps is None else min(max_steps, env.max_steps)
     executor = ChunkExecutor(policy, rule, episode_generator(seed), coherence)
+    started = time.perf_counter()
     obs = env.reset(seed)
     success, steps = False, 0
     while steps < limit:
@@ -50,4 +53,5 @@ def rollout(env: Env, policy: ChunkPolicy, rule: HorizonRule, seed: int,
         mean_sample_seconds=float(np.mean([r.sample_seconds for r in records])) if records else 0.0,
         chunks=records,
         meta=meta,
+        episode_seconds=round(time.perf_counter() - started, 3),
     )
