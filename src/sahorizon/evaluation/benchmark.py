@@ -17,8 +17,12 @@ the config's ``rule_options.<rule>``.
 
 ``pareto`` adds fixed cells at other T_a and SA cells at other T_avg (success vs samplings).
 
+``headline`` gives every rule at T_avg in some disturbances more test seeds (the same for all),
+for a paired comparison powered to a wanted half-width.
+
 Files in ``out``: ``calibration.jsonl`` (a :class:`~sahorizon.evaluation.results.CalibrationRow`
-per calibrated cell), ``results.jsonl`` (an :class:`~sahorizon.evaluation.results.EpisodeRow` per
+per calibration, the latest of a key counting), ``calibration_episodes.jsonl`` (every calibration
+episode, so an interrupted calibration resumes), ``results.jsonl`` (an :class:`~sahorizon.evaluation.results.EpisodeRow` per
 episode, with its cell and full spec; rolled into ``results.NNNN.jsonl.gz`` when large), then
 ``table.md``, ``table.csv`` and ``plots/``. Both row files are appended as work finishes, so an
 interrupted run resumes where it stopped and never repeats an episode; with ``out:
