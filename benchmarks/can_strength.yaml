@@ -17,9 +17,11 @@ disturbances:
   moving_05: {kind: moving, trigger_distance: 0.06, speed: 0.05}
   moving_10: {kind: moving, trigger_distance: 0.06, speed: 0.10}
   moving_15: {kind: moving, trigger_distance: 0.06, speed: 0.15}
+  # first grid: 6, 10, 14 cm; 6 cm already cost 60 points, so 14 was dropped (never run) for 2 and 4 cm
+  jumping_02: {kind: jumping, trigger_distance: 0.06, magnitude: 0.02}
+  jumping_04: {kind: jumping, trigger_distance: 0.06, magnitude: 0.04}
   jumping_06: {kind: jumping, trigger_distance: 0.06, magnitude: 0.06}
   jumping_10: {kind: jumping, trigger_distance: 0.06, magnitude: 0.10}
-  jumping_14: {kind: jumping, trigger_distance: 0.06, magnitude: 0.14}
 tasks:
   can:
     checkpoints: [../artifacts/can_policy]
