@@ -21,8 +21,11 @@ calibration: {episodes: 20, confirm_episodes: 60, seed_start: 300000, tolerance:
 rules: [fixed, oracle, sa, random]
 rule_options:
   # far 24, not T_H: chosen on calibration seeds (lift_oracle_far.yaml); with far = T_H the oracle lost 22
-  # points undisturbed, because 32-step chunks cost this policy success wherever they run
-  oracle: {radius: 0.10, lookahead: true, open_only: true, far: 24}
+  # points undisturbed, because 32-step chunks cost this policy success wherever they run.
+  # plan_gripper: the lookahead reads the plan's gripper command. Without it (300 moving rows, superseded)
+  # every first chunk went unchecked, since the fingers start half closed, and carried the hand blind from
+  # 20 cm to the cube: the moving cube triggered during that chunk in 218 of 300 episodes (oracle 0.49)
+  oracle: {radius: 0.10, lookahead: true, open_only: true, far: 24, plan_gripper: true}
 pareto: {exec_horizons: [4, 8, 32]}
 # the headline pairs (each rule vs fixed 16, disturbed) to a paired half-width of 0.05: the first 100 pairs
 # under the moving cube disagreed on 15-19 % of seeds, which asks for 231-291 pairs (report's last column)

@@ -44,6 +44,22 @@ def test_lookahead_cuts_a_far_chunk_where_its_plan_enters_the_radius():
     assert NearFarSpec(2, 8.0, radius=0.1, lookahead=True).build().decide(chunk, history).exec_horizon == 8
 
 
+def test_with_plan_gripper_the_lookahead_reads_the_plans_gripper_not_the_fingers_now():
+    """At reset the Panda's fingers are half closed (0.04 m): the fingers-now test skipped the lookahead
+    of every first chunk, which then carried the hand blind to the object; the plan's own gripper
+    command (open: <= 0) says whether it still approaches."""
+    chunk = np.zeros((32, 7))
+    chunk[:, 0] = np.linspace(0.5, 0.0, 32)  # inside 0.1 m from step 26 on
+    chunk[:, 6] = -1.0  # planned open throughout
+    entry = int(np.flatnonzero(chunk[:, 0] < 0.1)[0])
+    at_reset = _history([0.5, 0, 0], [0, 0, 0], opening=0.04)
+    assert OracleSpec(2.0, radius=0.1).build().decide(chunk, at_reset).exec_horizon == 32  # the old reading
+    with_plan = OracleSpec(2.0, radius=0.1, plan_gripper=True).build()
+    assert with_plan.decide(chunk, at_reset).exec_horizon == entry
+    chunk[entry - 4:, 6] = 1.0  # the plan closes before it enters: a carrying plan is not cut
+    assert with_plan.decide(chunk, at_reset).exec_horizon == 32
+
+
 def test_the_near_horizon_is_calibrated_and_proposed_offline():
     spec = OracleSpec(4.0, radius=0.1)
     assert spec.calibration == "threshold" and spec.threshold == 4.0

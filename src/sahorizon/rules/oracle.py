@@ -54,12 +54,17 @@ def gripper_open(obs_history: Mapping[str, np.ndarray]) -> bool:
     return bool(fingers[0] - fingers[1] > OPEN_OPENING)
 
 
-def planned_entry(chunk: np.ndarray, obs_history: Mapping[str, np.ndarray], radius: float) -> int | None:
+def planned_entry(chunk: np.ndarray, obs_history: Mapping[str, np.ndarray], radius: float,
+                  open_only: bool = False) -> int | None:
     """The first step of ``chunk`` ``(T_H, 7)`` whose commanded position lies within ``radius`` of the
-    object's current position (None: the plan stays outside)."""
-    obj = np.asarray(obs_history[OBJECT_KEY])[-1, :3]
-    inside = np.flatnonzero(np.linalg.norm(np.asarray(chunk)[:, :3] - obj, axis=-1) < radius)
-    return int(inside[0]) if inside.size else None
+    object's current position (None: the plan stays outside); with ``open_only``, only steps whose
+    planned gripper command is open (``<= 0``: before the plan grasps) count."""
+    chunk = np.asarray(chunk)
+    inside = np.linalg.norm(chunk[:, :3] - np.asarray(obs_history[OBJECT_KEY])[-1, :3], axis=-1) < radius
+    if open_only:
+        inside &= chunk[:, 6] <= 0
+    steps = np.flatnonzero(inside)
+    return int(steps[0]) if steps.size else None
 
 
 def dithered(near: float, draw: float) -> int:
@@ -89,6 +94,7 @@ class OracleHorizon:
     lookahead: bool = True
     open_only: bool = True
     seed: int = 0
+    plan_gripper: bool = False
     needs_trace = False
 
     def decide(self, chunk: np.ndarray, obs_history: Mapping[str, np.ndarray],
@@ -96,7 +102,12 @@ class OracleHorizon:
         d = object_distance(obs_history)
         opened = gripper_open(obs_history) if self.open_only else True
         in_zone = d < self.radius and opened
-        enters = planned_entry(chunk, obs_history, self.radius) if self.lookahead and opened else None
+        if not self.lookahead:
+            enters = None
+        elif self.plan_gripper:  # the plan's own gripper command says whether it still approaches
+            enters = planned_entry(chunk, obs_history, self.radius, open_only=self.open_only)
+        else:
+            enters = planned_entry(chunk, obs_history, self.radius) if opened else None
         draw = float(chunk_rng(chunk, self.seed).random()) if self.near != math.floor(self.near) else 0.0
         info = {"distance": float(f"{d:.5g}"), "in_zone": in_zone, "enters": enters, "pred_horizon": len(chunk),
                 "draw": float(f"{draw:.6g}")}
@@ -107,7 +118,10 @@ class OracleHorizon:
 class OracleSpec(RuleSpec):
     """``near``: T_a in the contact zone (the calibrated threshold); ``far``: T_a elsewhere (beyond
     T_H means T_H); ``radius`` (m); ``lookahead``: cut a far chunk where its plan enters the zone;
-    ``open_only``: the zone holds only while the gripper is open."""
+    ``open_only``: the zone holds only while the gripper is open; ``plan_gripper``: the lookahead reads
+    the plan's gripper command (open steps count) instead of the fingers now. The fingers start
+    half closed (Panda's reset opening 0.04 m < ``OPEN_OPENING``), so without it the first chunk of
+    every episode had no lookahead and carried the hand blind to the object (issue G, lift_rules)."""
 
     name = "oracle"
     calibration = "threshold"
@@ -116,6 +130,7 @@ class OracleSpec(RuleSpec):
     radius: float = 0.10
     lookahead: bool = True
     open_only: bool = True
+    plan_gripper: bool = False
 
     def __post_init__(self) -> None:
         for name in ("near", "far"):
@@ -127,7 +142,7 @@ class OracleSpec(RuleSpec):
 
     def build(self, seed: int = 0) -> OracleHorizon:
         return OracleHorizon(float(self.near), float(self.far), float(self.radius), bool(self.lookahead),
-                             bool(self.open_only), seed)
+                             bool(self.open_only), seed, bool(self.plan_gripper))
 
     @classmethod
     def for_cell(cls, horizon: int, options: Mapping[str, Any]) -> OracleSpec:
