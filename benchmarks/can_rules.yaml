@@ -1,0 +1,30 @@
+# Issue G: every horizon rule at T_avg 16 on Can, DDIM-16, paired on the same test seeds, undisturbed and
+# under both disturbances, as lift_rules.yaml does for Lift. Shipped models only, so the run resumes from the
+# committed rows on any machine: policy artifacts/can_policy, forecaster artifacts/can_forecaster (README says
+# how each was made).
+#   .venv/bin/sahorizon benchmark --config benchmarks/can_rules.yaml
+# Disturbance strengths chosen on calibration seeds (can_strength.yaml, 30 episodes each, fixed T_a 16):
+# undisturbed 0.90; moving 5 cm/s 0.83, 10 cm/s 0.60, 15 cm/s 0.03; jumping 2 cm 0.60, 4 cm 0.37, 6 cm 0.37,
+# 10 cm 0.13. Moving 10 cm/s and jumping 2 cm cost 30 points each, inside the issue's 20-40 band.
+name: can_rules
+out: ../results/can_rules
+target_avg_horizon: 16
+episodes: 100
+seed_start: 100000
+calibration: {episodes: 20, confirm_episodes: 60, seed_start: 300000, tolerance: 0.5}
+rules: [fixed, oracle, sa, random]
+rule_options:
+  # the oracle's far horizon for Can has not been chosen on calibration seeds yet (Lift's: 24)
+  oracle: {radius: 0.10, lookahead: true, open_only: true, far: 24, plan_gripper: true}
+pareto: {exec_horizons: [4, 8, 32]}
+headline: {episodes: 300, disturbances: [moving, jumping]}
+workers: 2
+threads: 1
+disturbances:
+  none: {kind: none}
+  moving: {kind: moving, trigger_distance: 0.06, speed: 0.10}
+  jumping: {kind: jumping, trigger_distance: 0.06, magnitude: 0.02}
+tasks:
+  can:
+    checkpoints: [../artifacts/can_policy]
+    forecaster: ../artifacts/can_forecaster
