@@ -73,7 +73,8 @@ def test_fixed_only_sweep_needs_no_forecaster_and_calibrates_nothing(tiny_sa_run
     assert row["cell"]["horizon"] == 8 and {c["exec_horizon"] for c in row["chunks"]} == {8}
     assert not (out / "calibration.jsonl").exists() or not (out / "calibration.jsonl").read_text()
     table = (out / "table.md").read_text()
-    assert "test seeds 100000–100000." in table and "calibration" not in table
+    assert "test seeds 100000–100000; " in table and "core-hours for the 1 timed episodes." in table
+    assert "calibration" not in table
 
 
 def test_config_errors_name_the_problem(tiny_sa_run, tmp_path):
