@@ -14,6 +14,7 @@ rule_options:
     lookahead: true
     open_only: true
     far: 24
+    plan_gripper: true
 calibration:
   tolerance: 0.5
   max_iterations: 16
