@@ -113,6 +113,18 @@ def test_only_restricts_tasks_checkpoints_and_disturbances():
         cfg.only(tasks=["lift"], checkpoints=["c0"])
 
 
+def test_only_keeps_the_headline_of_the_disturbances_it_keeps():
+    cfg = BenchmarkConfig.from_dict({"out": "x", "rules": ["fixed"], "episodes": 10,
+                                     "headline": {"episodes": 30, "disturbances": ["moving", "jumping"]},
+                                     "tasks": {"lift": {"checkpoints": ["l0"]}},
+                                     "disturbances": {"none": {"kind": "none"}, "moving": {"kind": "moving"},
+                                                      "jumping": {"kind": "jumping"}}})
+    jumping = cfg.only(disturbances=["jumping"])
+    assert jumping.headline_disturbances == ("jumping",)
+    assert [len(jumping.cell_seeds(c)) for c in cells(jumping)] == [30]
+    assert cfg.only(disturbances=["none"]).headline_disturbances == ()
+
+
 def test_missing_inputs_are_named_before_any_work(tiny_sa_run, tmp_path):
     checkpoint, _ = tiny_sa_run
     cfg = _config(tmp_path, checkpoint, tmp_path / "no_forecaster")

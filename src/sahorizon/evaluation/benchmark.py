@@ -323,7 +323,8 @@ class BenchmarkConfig:
         missing = [d for d in disturbances or () if d not in self.disturbances]
         if missing:
             raise ValueError(f"disturbances {missing} are not in the config ({', '.join(self.disturbances)})")
-        narrowed = replace(self, disturbances={k: v for k, v in self.disturbances.items() if k in disturbances}) \
+        narrowed = replace(self, disturbances={k: v for k, v in self.disturbances.items() if k in disturbances},
+                           headline_disturbances=tuple(d for d in self.headline_disturbances if d in disturbances)) \
             if disturbances else self
         return narrowed._only_models(tasks, checkpoints) if tasks or checkpoints else narrowed
 
