@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from sahorizon.evaluation.benchmark import BenchmarkConfig, cells, run_benchmark
+from sahorizon.evaluation.benchmark import BenchmarkConfig, cells, episode_specs, run_benchmark
 from sahorizon.rules import HorizonDecision, RuleSpec
 
 
@@ -123,6 +123,17 @@ def test_only_keeps_the_headline_of_the_disturbances_it_keeps():
     assert jumping.headline_disturbances == ("jumping",)
     assert [len(jumping.cell_seeds(c)) for c in cells(jumping)] == [30]
     assert cfg.only(disturbances=["none"]).headline_disturbances == ()
+
+
+def test_every_cell_gets_its_base_seeds_before_the_headline_extras():
+    cfg = BenchmarkConfig.from_dict({"out": "x", "rules": ["fixed"], "episodes": 2, "seed_start": 10,
+                                     "pareto": {"exec_horizons": [4]},
+                                     "headline": {"episodes": 4, "disturbances": ["moving"]},
+                                     "tasks": {"lift": {"checkpoints": ["l0"]}},
+                                     "disturbances": {"moving": {"kind": "moving"}}})
+    order = [(cell.horizon, spec.seed) for cell, spec in episode_specs(cfg, {})]
+    assert sorted(order[:4]) == [(4, 10), (4, 11), (16, 10), (16, 11)]
+    assert order[4:] == [(16, 12), (16, 13)]
 
 
 def test_missing_inputs_are_named_before_any_work(tiny_sa_run, tmp_path):

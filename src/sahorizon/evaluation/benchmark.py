@@ -430,7 +430,9 @@ def episode_specs(cfg: BenchmarkConfig, calibrations: dict[str, Calibration]) ->
                 spec.rule.matched(cal.horizons)
             spec = spec.with_rule(rule)
         out.extend((cell, spec.with_seed(s)) for s in cfg.cell_seeds(cell))
-    return out
+    # every cell's first ``episodes`` seeds before any headline cell's extra ones, so that a run stopped
+    # part-way leaves a whole table at the base depth rather than some cells at 300 and others at none
+    return sorted(out, key=lambda item: item[1].seed >= cfg.seed_start + cfg.episodes)
 
 
 def check_inputs(cfg: BenchmarkConfig) -> None:
