@@ -3,6 +3,7 @@
     .venv/bin/python benchmarks/attention_analytic.py [--case NAME ...] [--threads 1]
         [--settings test|default] [--steps N] [--hidden N] [--depth N] [--lr X]
         [--sigma-min X] [--min-gain X] [--seed 0] [--out FILE]
+    .venv/bin/python benchmarks/attention_analytic.py --table   # the stored fits, σ chosen by today's rule
 
 Every case is a 1-D Gaussian policy ``a = μ(o) + s(o) ε`` on a 2-D observation, so that
 ``Att(o) = E_a ||∇_o log π(a|o)||²`` is known in closed form. With ``z = (a − μ) / s``,
@@ -195,6 +196,25 @@ def summary(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def rechosen(rows: list[dict]) -> list[dict]:
+    """One row per stored fit (case, settings, seed): the σ that the estimator's current selection
+    rule (``choose_sigma``) picks from that fit's held-out gains, all of which the rows hold."""
+    from sahorizon.attention import EstimatorConfig, HeldoutRow
+    from sahorizon.attention.estimator import choose_sigma
+
+    fits: dict[tuple, list[dict]] = {}
+    for r in rows:
+        fits.setdefault((r["case"], r["settings"], r["seed"]), []).append(r)
+    picked = []
+    for fit in fits.values():
+        cfg = EstimatorConfig.from_dict(fit[0]["config"])
+        # gain = (unconditional - conditional) / unconditional, so unconditional 1 carries it exactly
+        heldout = [HeldoutRow(r["sigma"], 1.0 - r["heldout_gain"], 1.0, r["heldout_gain_stderr"]) for r in fit]
+        sigma, _ = choose_sigma(heldout, cfg)
+        picked.append({**next(r for r in fit if r["sigma"] == sigma), "chosen": True})
+    return picked
+
+
 def main() -> None:
     import argparse
 
@@ -210,7 +230,13 @@ def main() -> None:
     parser.add_argument("--min-gain", type=float, help="held-out gain a σ needs to be chosen (default 0.01)")
     parser.add_argument("--seed", type=int, default=0, help="training data and fit (test observations: seed + 1)")
     parser.add_argument("--out", type=Path, default=OUT)
+    parser.add_argument("--table", action="store_true",
+                        help="fit nothing: print one row per stored fit of --out, at the σ the current selection rule picks")
     args = parser.parse_args()
+    if args.table:
+        stored = [json.loads(line) for line in args.out.read_text().splitlines() if line.strip()]
+        print(summary(rechosen(stored)))
+        return
 
     import torch
 

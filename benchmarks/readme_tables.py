@@ -1,5 +1,7 @@
 """Rewrite every ``<!-- report results/<name> -->`` block of README.md with what
-``sahorizon report results/<name>`` prints (tests/test_readme.py checks they agree).
+``sahorizon report results/<name>`` prints (tests/test_readme.py checks they agree), and redraw
+every figure marked ``<!-- figure results/<name> pareto <task> -->`` from the same rows into
+``docs/<name>_pareto_<task>.png`` (success against samplings per episode, every rule).
 
     .venv/bin/python benchmarks/readme_tables.py [--check]
 """
@@ -11,10 +13,25 @@ import re
 import sys
 from pathlib import Path
 
-from sahorizon.evaluation.report import load_rows, report_markdown
+from sahorizon.evaluation.plots import plot_pareto
+from sahorizon.evaluation.report import current, load_rows, report_markdown, summarize_cells
 
 ROOT = Path(__file__).resolve().parents[1]
 BLOCK = re.compile(r"(<!-- report (results/[\w.-]+) -->\n)(.*?)(<!-- /report -->)", re.S)
+FIGURE = re.compile(r"<!-- figure (results/([\w.-]+)) pareto (\w+) -->")
+
+
+def figure_path(name: str, task: str) -> Path:
+    return ROOT / "docs" / f"{name}_pareto_{task}.png"
+
+
+def draw_figures(text: str) -> list[Path]:
+    """Redraw every marked front plot from its folder's current rows (superseded ones left out)."""
+    drawn = []
+    for folder, name, task in FIGURE.findall(text):
+        rows, calibrations = current(*load_rows(ROOT / folder))
+        drawn.append(plot_pareto(summarize_cells(rows), task, figure_path(name, task)))
+    return drawn
 
 
 def main() -> None:
@@ -37,7 +54,9 @@ def main() -> None:
         print("\n".join(f"differs: {s}" for s in stale) or "README tables match their rows")
         sys.exit(1 if stale else 0)
     readme.write_text(new)
-    print(f"rewrote {len(stale)} block(s): {', '.join(stale) or 'none changed'}")
+    drawn = draw_figures(new)
+    print(f"rewrote {len(stale)} block(s): {', '.join(stale) or 'none changed'}; drew "
+          f"{', '.join(str(p.relative_to(ROOT)) for p in drawn) or 'no figure'}")
 
 
 if __name__ == "__main__":

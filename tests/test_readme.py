@@ -38,3 +38,16 @@ def test_every_results_folder_the_readme_names_exists():
     missing = [n for n in sorted(named) if not list((ROOT / "results" / n).glob("*.jsonl"))
                and not list((ROOT / "results" / n).glob("*.jsonl.gz"))]  # a benchmark's or a script's rows
     assert not missing, f"README.md names results folders without rows: {missing}"
+
+
+FIGURE = re.compile(r"<!-- figure results/([\w.-]+) pareto (\w+) -->\n!\[[^\]]*\]\(([^)]+)\)")
+
+
+def test_every_figure_is_drawn_from_rows_and_shown_where_it_was_drawn():
+    marked = re.findall(r"<!-- figure results/", README)
+    figures = FIGURE.findall(README)
+    assert len(figures) == len(marked), "a figure marker is not followed by its image link"
+    for name, task, link in figures:
+        assert link == f"docs/{name}_pareto_{task}.png", f"README shows {link} under the marker for {name}/{task}"
+        assert (ROOT / link).is_file(), f"{link} is missing: run benchmarks/readme_tables.py"
+        assert list((ROOT / "results" / name).glob("results*.jsonl*")), f"results/{name} has no rows for {link}"

@@ -1,10 +1,13 @@
 """The estimator against analytic Spatial Attention of Gaussian policies (issue C targets)."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from scipy.stats import spearmanr
 
-from sahorizon.attention import EstimatorConfig, SpatialAttentionEstimator
+from sahorizon.attention import EstimatorConfig, HeldoutRow, SpatialAttentionEstimator
+from sahorizon.attention.estimator import choose_sigma
 from sahorizon.training.scores import fit_estimator
 
 SIGMA_A = 0.2  # action noise of the analytic policy a = f(o) + σ_a ε
@@ -69,7 +72,15 @@ def test_selection_prefers_a_noise_level_where_the_condition_helps(nonlinear_fit
     assert report.chosen_by == "held-out gain"
     assert chosen.gain > max(nonlinear_fit.config.min_gain, 2 * chosen.gain_stderr)
     assert all(r.gain <= max(nonlinear_fit.config.min_gain, 2 * r.gain_stderr)
-               for r in report.heldout if r.sigma < chosen.sigma)
+               for r in report.heldout if nonlinear_fit.config.sigma_min < r.sigma < chosen.sigma)
+
+
+def test_selection_passes_over_the_lower_edge_of_the_training_range():
+    cfg = EstimatorConfig(sigma_min=0.02, sigma_grid=(0.02, 0.03, 0.05))
+    rows = [HeldoutRow(0.02, 0.90, 1.0), HeldoutRow(0.03, 0.95, 1.0), HeldoutRow(0.05, 0.90, 1.0)]
+    assert choose_sigma(rows, cfg) == (0.03, "held-out gain")
+    assert choose_sigma([HeldoutRow(0.02, 0.90, 1.0), HeldoutRow(0.03, 1.0, 1.0)], cfg) == (0.02, "held-out gain")
+    assert choose_sigma(rows, replace(cfg, label_sigma=0.05)) == (0.05, "config")
 
 
 def test_raw_and_normalized_spaces_follow_the_chain_rule(nonlinear_fit):

@@ -94,6 +94,22 @@ def test_cells_on_the_same_seeds_get_paired_differences():
     assert "95 % CI (Newcombe, paired)" in table and "| 0.625 | 8 |" in table
 
 
+def test_the_fixed_front_is_paired_against_fixed_at_t_avg_on_the_seeds_it_shares():
+    def row(rule, horizon, seed, success):
+        return EpisodeRow(seed, success, 10, 1, float(horizon), 0.0, [ChunkRecord(0, horizon, 0.0, 0.0)],
+                          cell=CellKey("lift", "jumping", rule, horizon, "a"))
+
+    fixed16 = [1, 1, 0, 0, 1, 0]  # a headline cell: six seeds
+    rows = [row("fixed", 16, s, bool(w)) for s, w in enumerate(fixed16)]
+    rows += [row("sa", 16, s, bool(w)) for s, w in enumerate([1, 0, 1, 0, 1, 1])]
+    rows += [row("fixed", 4, s, bool(w)) for s, w in enumerate([1, 1, 1, 1])]  # the front: four of them
+    diffs = {d.rule: d for d in differences(summarize_cells(rows), rows)}
+    assert set(diffs) == {"sa", "fixed 4"}
+    assert diffs["sa"].pairs == 6 and diffs["sa"].difference == pytest.approx(1 / 6)
+    front = diffs["fixed 4"]
+    assert front.horizon == 16 and front.pairs == 4 and front.difference == pytest.approx(2 / 4)  # seeds 2, 3
+
+
 def test_a_calibrated_cell_off_its_target_is_marked():
     from sahorizon.evaluation.report import CellSummary, off_target
 

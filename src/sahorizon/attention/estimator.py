@@ -168,7 +168,7 @@ class SpatialAttentionEstimator:
         """
         est = cls(net, normalizer, config, report)
         report.heldout = est.heldout(obs_valid, actions_valid, seed=seed)
-        report.label_sigma, report.chosen_by = _choose_sigma(report.heldout, config)
+        report.label_sigma, report.chosen_by = choose_sigma(report.heldout, config)
         return est
 
     # ------------------------------------------------------------------ read-out
@@ -262,10 +262,19 @@ class SpatialAttentionEstimator:
                                          replace(self.report, label_sigma=float(sigma), chosen_by="override"))
 
 
-def _choose_sigma(rows: list[HeldoutRow], config: EstimatorConfig) -> tuple[float, str]:
+def choose_sigma(rows: list[HeldoutRow], config: EstimatorConfig) -> tuple[float, str]:
+    """The read-out σ and how it was chosen: ``config.label_sigma`` if set, else the smallest σ of
+    ``rows`` whose held-out gain clears ``min_gain`` and two standard errors.
+
+    A σ at the lower edge of the training range (``sigma_min``) is passed over while any other
+    qualifies: the network only ever saw noise levels on one side of it, and there every analytic
+    case of ``benchmarks/attention_analytic.py`` over-read SA 1.3–2.4× (8 fits), while the same σ
+    read 0.75–1.0× of the truth when the range went lower (``sigma_min`` 0.01).
+    """
     if config.label_sigma is not None:
         return float(config.label_sigma), "config"
-    for row in sorted(rows, key=lambda r: r.sigma):
+    ordered = sorted(rows, key=lambda r: (r.sigma <= config.sigma_min, r.sigma))
+    for row in ordered:
         if row.gain > max(config.min_gain, 2.0 * row.gain_stderr):
             return row.sigma, "held-out gain"
     best = max(rows, key=lambda r: r.gain)

@@ -68,8 +68,9 @@ def plot_horizon_histogram(rows_by_rule: dict[str, list[EpisodeRow]], title: str
 
 def plot_pareto(summaries: list[Any], task: str, path: Path) -> Path:
     """Success against samplings per episode, one panel per disturbance: fixed T_a as the front
-    (a line through its horizons), every other rule (and coherence variant) as its own markers, so
-    a reader sees which rule lies above the fixed front at the same cost."""
+    (a line through its horizons), every other rule (and coherence variant) as its own markers, each
+    with its 95 % Wilson interval, so a reader sees which rule lies above the fixed front at the same
+    cost (the paired table says whether a gap is real; these bars ignore the pairing)."""
     plt = _plt()
     disturbances = sorted({s.disturbance for s in summaries if s.task == task})
     rules = sorted({s.rule for s in summaries if s.task == task and s.protocol == "global"},
@@ -78,14 +79,17 @@ def plot_pareto(summaries: list[Any], task: str, path: Path) -> Path:
     fig, axes = plt.subplots(1, len(disturbances), figsize=(4.6 * len(disturbances), 3.6), squeeze=False)
     for ax, dist in zip(axes[0], disturbances):
         for i, rule in enumerate(rules):
-            pts = sorted((s.samplings_per_episode, s.rate, s.horizon) for s in summaries
+            pts = sorted((s.samplings_per_episode, s.rate, s.horizon, *s.ci95) for s in summaries
                          if s.task == task and s.disturbance == dist and s.rule == rule and s.protocol == "global")
             if not pts:
                 continue
-            x, y, h = zip(*pts)
-            style = "o-" if rule == "fixed" else markers[i % len(markers)]
-            ax.plot(x, y, style, label=rule, color="black" if rule == "fixed" else None)
-            for xi, yi, hi in pts:
+            x, y, h, lo, hi = zip(*pts)
+            # the 95 % Wilson interval of each cell as a vertical bar: which points differ at all
+            bars = np.clip([np.subtract(y, lo), np.subtract(hi, y)], 0.0, None)  # (2, points); Wilson at 0 or 1 rounds
+            style = "o-" if rule == "fixed" else markers[i % len(markers)]  # one marker and colour per rule in every panel
+            ax.errorbar(x, y, yerr=bars, fmt=style, label=rule, color="black" if rule == "fixed" else f"C{i % 10}",
+                        capsize=2, elinewidth=0.8, markersize=5)
+            for xi, yi, hi, *_ in pts:
                 ax.annotate(str(hi), (xi, yi), textcoords="offset points", xytext=(3, 3), fontsize=7)
         ax.set_title(f"{task} / {dist}")
         ax.set_xlabel("samplings per episode")

@@ -149,22 +149,30 @@ def differences(summaries: list[CellSummary], rows: list[EpisodeRow] | None = No
     for r in rows or ():
         c = r.cell
         outcomes[(c.task, c.disturbance, c.label, c.horizon)][(c.checkpoint, int(r.seed))] = bool(r.success)
+    def against(s: CellSummary, label: str, base: CellSummary) -> Difference:
+        mine = outcomes.get((s.task, s.disturbance, "fixed" if s.rule == "fixed" else label, s.horizon))
+        theirs = outcomes.get((base.task, base.disturbance, "fixed", base.horizon))
+        # paired when one cell's seeds are all among the other's (a headline cell runs more of them)
+        if mine and theirs and (mine.keys() <= theirs.keys() or theirs.keys() <= mine.keys()):
+            counts = pair(mine, theirs)
+            return Difference(s.task, s.disturbance, base.horizon, label, counts.difference, paired_interval(counts),
+                              counts.n, mcnemar_exact(counts), counts.discordance)
+        return Difference(s.task, s.disturbance, base.horizon, label, s.rate - base.rate,
+                          newcombe_interval(s.successes, s.episodes, base.successes, base.episodes))
+
     out = []
     for s in summaries:
         base = fixed.get((s.task, s.disturbance, s.horizon))
-        if s.rule == "fixed" or base is None:
-            continue
-        label = s.rule + ("" if s.protocol == "global" else f" ({s.protocol})")
-        mine, theirs = outcomes.get((s.task, s.disturbance, label, s.horizon)), outcomes.get(
-            (s.task, s.disturbance, "fixed", s.horizon))
-        if mine and theirs and mine.keys() == theirs.keys():
-            counts = pair(mine, theirs)
-            out.append(Difference(s.task, s.disturbance, s.horizon, label, counts.difference, paired_interval(counts),
-                                  counts.n, mcnemar_exact(counts), counts.discordance))
-        else:
-            out.append(Difference(s.task, s.disturbance, s.horizon, label, s.rate - base.rate,
-                                  newcombe_interval(s.successes, s.episodes, base.successes, base.episodes)))
-    return out
+        if s.rule != "fixed" and base is not None:
+            out.append(against(s, s.rule + ("" if s.protocol == "global" else f" ({s.protocol})"), base))
+    # the fixed front against fixed at the adaptive rules' T_avg, where one T_avg is swept: is a shorter
+    # or longer fixed horizon itself better than the one the adaptive rules are held to?
+    for task, dist in dict.fromkeys((s.task, s.disturbance) for s in summaries):
+        targets = {s.horizon for s in summaries if (s.task, s.disturbance) == (task, dist) and s.rule != "fixed"}
+        base = fixed.get((task, dist, next(iter(targets)))) if len(targets) == 1 else None
+        out += [against(s, f"fixed {s.horizon}", base) for s in summaries if base is not None and s.rule == "fixed"
+                and (s.task, s.disturbance) == (task, dist) and s.horizon != base.horizon]
+    return sorted(out, key=lambda d: (d.task, d.disturbance))
 
 
 def markdown_table(summaries: list[CellSummary], diffs: list[Difference]) -> str:
