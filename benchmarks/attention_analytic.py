@@ -198,7 +198,8 @@ def summary(rows: list[dict]) -> str:
 
 def rechosen(rows: list[dict]) -> list[dict]:
     """One row per stored fit (case, settings, seed): the σ that the estimator's current selection
-    rule (``choose_sigma``) picks from that fit's held-out gains, all of which the rows hold."""
+    rule (``choose_sigma``, today's default ``min_gain`` unless the fit's settings set one) picks from
+    that fit's held-out gains, all of which the rows hold."""
     from sahorizon.attention import EstimatorConfig, HeldoutRow
     from sahorizon.attention.estimator import choose_sigma
 
@@ -208,6 +209,8 @@ def rechosen(rows: list[dict]) -> list[dict]:
     picked = []
     for fit in fits.values():
         cfg = EstimatorConfig.from_dict(fit[0]["config"])
+        if "min_gain=" not in fit[0]["settings"]:  # a read-out setting, not a training one: today's default
+            cfg = replace(cfg, min_gain=EstimatorConfig().min_gain)
         # gain = (unconditional - conditional) / unconditional, so unconditional 1 carries it exactly
         heldout = [HeldoutRow(r["sigma"], 1.0 - r["heldout_gain"], 1.0, r["heldout_gain_stderr"]) for r in fit]
         sigma, _ = choose_sigma(heldout, cfg)
@@ -227,7 +230,7 @@ def main() -> None:
     parser.add_argument("--depth", type=int)
     parser.add_argument("--lr", type=float)
     parser.add_argument("--sigma-min", type=float, help="lower end of the training σ range (default 0.02)")
-    parser.add_argument("--min-gain", type=float, help="held-out gain a σ needs to be chosen (default 0.01)")
+    parser.add_argument("--min-gain", type=float, help="held-out gain a σ needs to be chosen (default 0.005)")
     parser.add_argument("--seed", type=int, default=0, help="training data and fit (test observations: seed + 1)")
     parser.add_argument("--out", type=Path, default=OUT)
     parser.add_argument("--table", action="store_true",

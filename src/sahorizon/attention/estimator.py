@@ -48,8 +48,10 @@ class EstimatorConfig:
     (scalar or one value per dimension); ``null_prob``: fraction of training rows that get the
     null condition; ``label_sigma``: read SA at this σ instead of choosing it on held-out pairs;
     ``min_gain``: relative held-out DSM gain of conditional over unconditional that a σ needs
-    (besides being two standard errors above zero): a gain of a few tenths of a percent at the
-    smallest σ is within the fit's noise, and SA read there is dominated by score error.
+    (besides being two standard errors above zero, the guard that binds on real demos, whose gains
+    are noisy): 0.5 %. At 1 % the analytic ``product`` case (seed 2) skipped σ 0.03 (gain 0.6 %) and
+    read SA at 0.05, where smoothing pulls it to 0.66 of the truth; the shipped Lift and Can score models choose the same
+    σ at either value (0.2 and 0.03).
     ``jacobian_penalty``: weight of a smoothness term added to the denoising loss,
     :meth:`~sahorizon.attention.score.ScoreNet.jacobian_penalty` on ``jacobian_rows`` rows of each
     batch (the SA paper's authors regularise their score model so; their exact term is not public,
@@ -68,7 +70,7 @@ class EstimatorConfig:
     sigma_max: float = 10.0
     sigma_grid: tuple[float, ...] = (0.02, 0.03, 0.05, 0.1, 0.2, 0.5)
     label_sigma: float | None = None
-    min_gain: float = 0.01
+    min_gain: float = 0.005
     valid_fraction: float = 0.1
     heldout_noise_draws: int = 8
     obs_min_range: float | tuple[float, ...] = 1e-3
