@@ -234,7 +234,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0, help="training data and fit (test observations: seed + 1)")
     parser.add_argument("--out", type=Path, default=OUT)
     parser.add_argument("--table", action="store_true",
-                        help="fit nothing: print one row per stored fit of --out, at the σ the current selection rule picks")
+                        help="fit nothing: one row per stored fit of --out, at the σ today's selection rule picks")
     args = parser.parse_args()
     if args.table:
         stored = [json.loads(line) for line in args.out.read_text().splitlines() if line.strip()]

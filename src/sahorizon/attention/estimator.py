@@ -49,9 +49,9 @@ class EstimatorConfig:
     null condition; ``label_sigma``: read SA at this σ instead of choosing it on held-out pairs;
     ``min_gain``: relative held-out DSM gain of conditional over unconditional that a σ needs
     (besides being two standard errors above zero, the guard that binds on real demos, whose gains
-    are noisy): 0.5 %. At 1 % the analytic ``product`` case (seed 2) skipped σ 0.03 (gain 0.6 %) and
-    read SA at 0.05, where smoothing pulls it to 0.66 of the truth; the shipped Lift and Can score models choose the same
-    σ at either value (0.2 and 0.03).
+    are noisy): 0.5 %. At 1 % the analytic ``product`` case (seed 2) skipped σ 0.03 (gain 0.6 %)
+    and read SA at 0.05, where smoothing pulls it to 0.66 of the truth; the shipped Lift and Can
+    score models choose the same σ at either value (0.2 and 0.03).
     ``jacobian_penalty``: weight of a smoothness term added to the denoising loss,
     :meth:`~sahorizon.attention.score.ScoreNet.jacobian_penalty` on ``jacobian_rows`` rows of each
     batch (the SA paper's authors regularise their score model so; their exact term is not public,

@@ -84,9 +84,9 @@ def plot_pareto(summaries: list[Any], task: str, path: Path) -> Path:
             if not pts:
                 continue
             x, y, h, lo, hi = zip(*pts)
-            # the 95 % Wilson interval of each cell as a vertical bar: which points differ at all
-            bars = np.clip([np.subtract(y, lo), np.subtract(hi, y)], 0.0, None)  # (2, points); Wilson at 0 or 1 rounds
-            style = "o-" if rule == "fixed" else markers[i % len(markers)]  # one marker and colour per rule in every panel
+            # the 95 % Wilson interval of each cell as a vertical bar (clipped: at 0 or 1 it rounds past the rate)
+            bars = np.clip([np.subtract(y, lo), np.subtract(hi, y)], 0.0, None)  # (2, points)
+            style = "o-" if rule == "fixed" else markers[i % len(markers)]  # a rule's marker and colour in every panel
             ax.errorbar(x, y, yerr=bars, fmt=style, label=rule, color="black" if rule == "fixed" else f"C{i % 10}",
                         capsize=2, elinewidth=0.8, markersize=5)
             for xi, yi, hi, *_ in pts:
