@@ -14,8 +14,10 @@ seed_start: 100000
 calibration: {episodes: 20, confirm_episodes: 60, seed_start: 300000, tolerance: 0.5}
 rules: [fixed, oracle, sa, random]
 rule_options:
-  # the oracle's far horizon for Can has not been chosen on calibration seeds yet (Lift's: 24)
-  oracle: {radius: 0.10, lookahead: true, open_only: true, far: 24, plan_gripper: true}
+  # far 32 (T_H), chosen on Can's calibration seeds by Lift's rule (can_oracle_far.yaml: undisturbed fixed
+  # 16/20/24/28/32 scored 0.90/0.88/0.90/0.88/0.85 on 40 seeds, none more than 5 points below 16). 32 meets
+  # the rule by no margin (0.85 against 0.90); Can's policy, unlike Lift's, does not lose success to long chunks.
+  oracle: {radius: 0.10, lookahead: true, open_only: true, far: 32, plan_gripper: true}
 pareto: {exec_horizons: [4, 8, 32]}
 headline: {episodes: 300, disturbances: [moving, jumping]}
 workers: 2
