@@ -13,7 +13,7 @@ rule_options:
     radius: 0.1
     lookahead: true
     open_only: true
-    far: 24
+    far: 32
     plan_gripper: true
 calibration:
   tolerance: 0.5
@@ -40,6 +40,12 @@ workers: 1
 threads: 1
 max_steps: null
 disturbances:
+  none:
+    kind: none
+    trigger_distance: 0.06
+    speed: 0.05
+    magnitude: 0.06
+    seed: 0
   moving:
     kind: moving
     trigger_distance: 0.06

@@ -40,6 +40,12 @@ workers: 1
 threads: 1
 max_steps: null
 disturbances:
+  none:
+    kind: none
+    trigger_distance: 0.06
+    speed: 0.05
+    magnitude: 0.06
+    seed: 0
   moving:
     kind: moving
     trigger_distance: 0.06
