@@ -44,7 +44,7 @@ FIGURE = re.compile(r"<!-- figure results/([\w.-]+) pareto (\w+) -->\n!\[[^\]]*\
 
 
 def test_every_figure_is_drawn_from_rows_and_shown_where_it_was_drawn():
-    marked = re.findall(r"<!-- figure results/", README)
+    marked = re.findall(r"<!-- figure results/[\w.-]+ ", README)  # not the README's own "results/<name>"
     figures = FIGURE.findall(README)
     assert len(figures) == len(marked), "a figure marker is not followed by its image link"
     for name, task, link in figures:
