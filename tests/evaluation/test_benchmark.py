@@ -361,6 +361,22 @@ def test_recalibrating_on_more_seeds_supersedes_the_old_rows_without_overwriting
     assert "| 2 (1 ckpt) |" in (out / "table.md").read_text()
 
 
+def test_a_calibration_that_misses_a_tightened_tolerance_is_redone(tiny_sa_run, tmp_path):
+    checkpoint, forecaster = tiny_sa_run
+    base = {"rules": ["sa"], "pareto": {"exec_horizons": []}, "disturbances": {"none": {"kind": "none"}}}
+    out = run_benchmark(_config(tmp_path, checkpoint, forecaster, **base))
+    path = out / "calibration.jsonl"
+    (row,) = [json.loads(line) for line in path.read_text().splitlines()]
+    # as if it had met a looser tolerance: 0.4 off its target, converged
+    row["calibration"].update(mean_exec_horizon=row["calibration"]["target_avg_horizon"] + 0.4, converged=True)
+    path.write_text(json.dumps(row) + "\n")
+    cal = {"episodes": 1, "max_iterations": 3}
+    run_benchmark(_config(tmp_path, checkpoint, forecaster, **base, calibration={**cal, "tolerance": 0.5}))
+    assert len(path.read_text().splitlines()) == 1  # met 0.5: kept
+    run_benchmark(_config(tmp_path, checkpoint, forecaster, **base, calibration={**cal, "tolerance": 0.25}))
+    assert len(path.read_text().splitlines()) == 2  # misses 0.25: redone and appended
+
+
 def test_headline_cells_get_more_seeds_the_same_for_every_rule(tmp_path):
     cfg = BenchmarkConfig.from_dict({
         "out": "x", "rules": ["fixed", "oracle"], "episodes": 3, "target_avg_horizon": 16,

@@ -382,9 +382,10 @@ CALIBRATION_EPISODES = "calibration_episodes.jsonl"  # every calibration try's e
 def run_calibrations(cfg: BenchmarkConfig, progress: Progress | None = None) -> dict[str, Calibration]:
     """The threshold of every calibrated cell (global protocol), by ``CalibrationKey.key()``;
     cached in ``calibration.jsonl``. A cached calibration measured on other seeds than the config's
-    calibration now names (e.g. ``confirm_episodes`` raised), or of a rule whose settings have changed
-    since (``rule_options``), is redone, starting at its threshold; the new row is appended and the
-    cell's rows made before stop counting (``current_rows``)."""
+    calibration now names (e.g. ``confirm_episodes`` raised), of a rule whose settings have changed
+    since (``rule_options``), or whose mean T_a misses a tolerance tightened since, is redone,
+    starting at its threshold; the new row is appended and the cell's rows made before stop counting
+    (``current_rows``)."""
     log = calibration_log(cfg.out)
     rows = latest(log.read())
     done = {k: (row.key, row.calibration) for k, row in rows.items()}
@@ -399,7 +400,11 @@ def run_calibrations(cfg: BenchmarkConfig, progress: Progress | None = None) -> 
         stale = done.get(name_key, (None, None))[1]
         stored = rows[name_key].spec.get("rule") if name_key in rows else None
         same_rule = stored is None or rule_from_dict(stored) == spec.rule
-        if stale is not None and list(stale.seeds) == seeds and same_rule:
+        # one that met a looser tolerance than the config's now (a converged one; one that never
+        # converged is reported as such, not retried on every run)
+        loose = stale is not None and stale.converged and \
+            abs(stale.mean_exec_horizon - stale.target_avg_horizon) > cfg.calibration.tolerance
+        if stale is not None and list(stale.seeds) == seeds and same_rule and not loose:
             continue
         name = f"{cell.task}/{cell.disturbance}/{key.rule}{'' if key.coherence == 'none' else ' + ' + key.coherence}" \
                f"/T_avg {cell.horizon}"
