@@ -87,6 +87,11 @@ def test_confirmation_seeds_follow_the_bisection_seeds():
         CalibrationConfig(16, confirm_episodes=-1)
 
 
+def test_the_first_stage_aims_as_wide_as_its_fewer_seeds_allow():
+    assert CalibrationConfig(16, tolerance=0.25, episodes=20, confirm_episodes=60).first_tolerance == pytest.approx(0.5)
+    assert CalibrationConfig(16, tolerance=0.25, episodes=20).first_tolerance == 0.25  # no confirmation: the tolerance
+
+
 def test_calibration_episodes_are_stored_and_a_rerun_resumes_from_them(tiny_sa_run, tmp_path):
     """Real Lift episodes with the tiny policy: every try's episodes go to the store as they finish, and a
     second calibration (an interrupted run resumed) reads them back instead of running them again."""

@@ -24,13 +24,15 @@ standard deviation of the pooled mean over 20 episodes is 0.4 for SA undisturbed
 missed it on 100 test seeds (17.2, 16.7). ``confirm_episodes`` adds a second stage: the threshold
 the bisection found on ``episodes`` seeds is measured on ``confirm_episodes`` more calibration
 seeds, pooled with the first; if the pooled mean misses the tolerance, the bisection goes on over
-all of them. Every episode is cached by (threshold, seed), so the first stage's episodes are never
-run twice.
+all of them. The first stage aims at the tolerance widened by √(all seeds / its seeds), since its
+mean is that much noisier (``first_tolerance``). Every episode is cached by (threshold, seed), so
+the first stage's episodes are never run twice.
 """
 
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, replace
 from typing import Any
@@ -65,6 +67,14 @@ class CalibrationConfig:
             raise ValueError("need initial_c_att > 0 (or None), episodes >= 1 and seed_start >= 0")
         if self.confirm_episodes < 0:
             raise ValueError(f"confirm_episodes must be >= 0, got {self.confirm_episodes}")
+
+    @property
+    def first_tolerance(self) -> float:
+        """The bisection's tolerance on the first ``episodes`` seeds when a confirmation follows:
+        ``tolerance`` widened by √(all seeds / first seeds), as the standard error of a mean widens
+        (20 then 60 more: twice). Holding 20 episodes to the final tolerance only chases their noise;
+        the confirmation on all seeds holds the result to ``tolerance`` itself."""
+        return self.tolerance * math.sqrt((self.episodes + self.confirm_episodes) / self.episodes)
 
     @property
     def seeds(self) -> range:
@@ -128,7 +138,8 @@ def calibrate(spec: EpisodeSpec, cfg: CalibrationConfig, workers: int = 1, threa
     if reuse:
         result = earlier
     else:
-        result, _ = _probe_then_bisect(measure_on(first), spec, replace(cfg, confirm_episodes=0), tried)
+        result, _ = _probe_then_bisect(measure_on(first), spec, replace(cfg, confirm_episodes=0,
+                                                                         tolerance=cfg.first_tolerance), tried)
         result.seeds = first
     if cfg.confirm_episodes == 0 or not 0 < result.c_att < NEVER:  # nothing to confirm: out of reach
         return result
