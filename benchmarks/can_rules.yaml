@@ -11,6 +11,8 @@ out: ../results/can_rules
 target_avg_horizon: 16
 episodes: 100
 seed_start: 100000
+# tolerance 0.5 (lift_rules: 0.25): each Can calibration try on 80 seeds costs about 4 core-minutes, so the
+# tighter tolerance waits until a cell lands off target on the test seeds
 calibration: {episodes: 20, confirm_episodes: 60, seed_start: 300000, tolerance: 0.5}
 rules: [fixed, oracle, sa, random]
 rule_options:

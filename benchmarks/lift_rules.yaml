@@ -13,7 +13,9 @@ seed_start: 100000
 # 20 calibration episodes pinned the mean T_a only to about +-0.8 (bootstrap sd of the pooled mean 0.4 for sa
 # undisturbed, 0.6 moving; test runs came out at 17.2 and 16.7): the bisection's threshold is confirmed on 60
 # more calibration seeds, pooled (sd ~0.2), and bisected further on all 80 where it misses
-calibration: {episodes: 20, confirm_episodes: 60, seed_start: 300000, tolerance: 0.5}
+# tolerance 0.25, not 0.5: SA undisturbed on Lift met 0.5 on its 80 calibration seeds (15.65) and then
+# averaged 15.39 on the test seeds, off target; the mean of 80 episodes' T_a has an sd of about 0.2
+calibration: {episodes: 20, confirm_episodes: 60, seed_start: 300000, tolerance: 0.25}
 # sa:policy joins once its forecaster is shipped; the rows already run are kept (a cell's rows do not depend
 # on which other rules the config lists). dvac is left out for now: its calibration on lift/none bounced
 # between mean T_a 8.4 and 18.0 for thresholds equal to four digits (16 tries, not converged; row kept in
