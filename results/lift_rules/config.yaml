@@ -16,7 +16,7 @@ rule_options:
     far: 24
     plan_gripper: true
 calibration:
-  tolerance: 0.5
+  tolerance: 0.25
   max_iterations: 16
   initial_c_att: null
   episodes: 20
