@@ -20,7 +20,8 @@ rule_options:
   # 16/20/24/28/32 scored 0.90/0.88/0.90/0.88/0.85 on 40 seeds, none more than 5 points below 16). 32 meets
   # the rule by no margin (0.85 against 0.90); Can's policy, unlike Lift's, does not lose success to long chunks.
   oracle: {radius: 0.10, lookahead: true, open_only: true, far: 32, plan_gripper: true}
-pareto: {exec_horizons: [4, 8, 32]}
+# the front is fixed 4 only for now (the coherence check's pair); 8 and 32 join it in a later run, as new cells
+pareto: {exec_horizons: [4]}
 headline: {episodes: 300, disturbances: [moving, jumping]}
 workers: 2
 threads: 1
