@@ -28,8 +28,6 @@ t_min: 1
 pareto:
   exec_horizons:
   - 4
-  - 8
-  - 32
   target_avg_horizons: []
 headline:
   episodes: 300
@@ -40,12 +38,6 @@ workers: 1
 threads: 1
 max_steps: null
 disturbances:
-  none:
-    kind: none
-    trigger_distance: 0.06
-    speed: 0.05
-    magnitude: 0.06
-    seed: 0
   moving:
     kind: moving
     trigger_distance: 0.06
