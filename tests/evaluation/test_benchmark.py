@@ -129,11 +129,11 @@ def test_every_cell_gets_its_base_seeds_before_the_headline_extras():
     cfg = BenchmarkConfig.from_dict({"out": "x", "rules": ["fixed"], "episodes": 2, "seed_start": 10,
                                      "pareto": {"exec_horizons": [4]},
                                      "headline": {"episodes": 4, "disturbances": ["moving"]},
-                                     "tasks": {"lift": {"checkpoints": ["l0"]}},
+                                     "tasks": {"lift": {"checkpoints": ["l0", "l1"]}},
                                      "disturbances": {"moving": {"kind": "moving"}}})
-    order = [(cell.horizon, spec.seed) for cell, spec in episode_specs(cfg, {})]
-    assert sorted(order[:4]) == [(4, 10), (4, 11), (16, 10), (16, 11)]
-    assert order[4:] == [(16, 12), (16, 13)]
+    order = [(cell.checkpoint, cell.horizon, spec.seed) for cell, spec in episode_specs(cfg, {})]
+    assert sorted(order[:8]) == sorted((c, h, s) for c in ("l0", "l1") for h in (4, 16) for s in (10, 11))
+    assert order[8:] == [("l0", 16, 12), ("l1", 16, 12), ("l0", 16, 13), ("l1", 16, 13)]  # seed by seed
 
 
 def test_missing_inputs_are_named_before_any_work(tiny_sa_run, tmp_path):

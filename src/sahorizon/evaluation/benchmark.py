@@ -435,9 +435,14 @@ def episode_specs(cfg: BenchmarkConfig, calibrations: dict[str, Calibration]) ->
                 spec.rule.matched(cal.horizons)
             spec = spec.with_rule(rule)
         out.extend((cell, spec.with_seed(s)) for s in cfg.cell_seeds(cell))
-    # every cell's first ``episodes`` seeds before any headline cell's extra ones, so that a run stopped
-    # part-way leaves a whole table at the base depth rather than some cells at 300 and others at none
-    return sorted(out, key=lambda item: item[1].seed >= cfg.seed_start + cfg.episodes)
+    # every cell's first ``episodes`` seeds before any headline cell's extra ones, and those seed by
+    # seed across the headline cells, so that a run stopped part-way leaves a whole table at the base
+    # depth and every headline pair equally deep, rather than some cells at 300 and others at 100
+    def order(item: tuple[CellKey, EpisodeSpec]) -> tuple[bool, int]:
+        extra = item[1].seed >= cfg.seed_start + cfg.episodes
+        return extra, item[1].seed if extra else 0
+
+    return sorted(out, key=order)
 
 
 def check_inputs(cfg: BenchmarkConfig) -> None:
