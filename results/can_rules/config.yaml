@@ -34,7 +34,7 @@ headline:
   disturbances:
   - moving
   - jumping
-workers: 1
+workers: 2
 threads: 1
 max_steps: null
 disturbances:
