@@ -9,12 +9,13 @@ every figure marked ``<!-- figure results/<name> pareto <task> -->`` from the sa
 from __future__ import annotations
 
 import argparse
+import functools
 import re
 import sys
 from pathlib import Path
 
 from sahorizon.evaluation.plots import plot_pareto
-from sahorizon.evaluation.report import current, load_rows, report_markdown, summarize_cells
+from sahorizon.evaluation.report import load_rows, report_markdown, summarize_cells
 
 ROOT = Path(__file__).resolve().parents[1]
 BLOCK = re.compile(r"(<!-- report (results/[\w.-]+) -->\n)(.*?)(<!-- /report -->)", re.S)
@@ -25,11 +26,12 @@ def figure_path(name: str, task: str) -> Path:
     return ROOT / "docs" / f"{name}_pareto_{task}.png"
 
 
-def draw_figures(text: str) -> list[Path]:
-    """Redraw every marked front plot from its folder's current rows (superseded ones left out)."""
+def draw_figures(text: str, rows_of=load_rows) -> list[Path]:
+    """Redraw every marked front plot from its folder's current rows (``load_rows`` leaves the
+    superseded ones out); ``rows_of`` reads a folder's rows (the tables' reads, cached, in ``main``)."""
     drawn = []
     for folder, name, task in FIGURE.findall(text):
-        rows, calibrations = current(*load_rows(ROOT / folder))
+        rows, _ = rows_of(ROOT / folder)
         drawn.append(plot_pareto(summarize_cells(rows), task, figure_path(name, task)))
     return drawn
 
@@ -42,8 +44,10 @@ def main() -> None:
     text = readme.read_text()
     stale = []
 
+    rows_of = functools.cache(load_rows)  # a folder named by a table and a figure is read once
+
     def fill(m: re.Match) -> str:
-        rows, calibrations = load_rows(ROOT / m.group(2))
+        rows, calibrations = rows_of(ROOT / m.group(2))
         table = report_markdown(rows, calibrations)
         if table != m.group(3):
             stale.append(m.group(2))
@@ -54,7 +58,7 @@ def main() -> None:
         print("\n".join(f"differs: {s}" for s in stale) or "README tables match their rows")
         sys.exit(1 if stale else 0)
     readme.write_text(new)
-    drawn = draw_figures(new)
+    drawn = draw_figures(new, rows_of)
     print(f"rewrote {len(stale)} block(s): {', '.join(stale) or 'none changed'}; drew "
           f"{', '.join(str(p.relative_to(ROOT)) for p in drawn) or 'no figure'}")
 

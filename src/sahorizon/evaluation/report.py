@@ -141,9 +141,10 @@ def newcombe_interval(s1: int, n1: int, s2: int, n2: int) -> tuple[float, float]
 
 
 def differences(summaries: list[CellSummary], rows: list[EpisodeRow] | None = None) -> list[Difference]:
-    """Each rule's cell against fixed at the same horizon. With ``rows``, cells whose episodes all
-    share (checkpoint, seed) with the fixed cell's get the paired difference, Newcombe's paired
-    interval and McNemar's exact p (:mod:`sahorizon.evaluation.stats`); others the unpaired interval.
+    """Each rule's cell against fixed at the same horizon. With ``rows``, cells whose (checkpoint,
+    seed) pairs are all among the fixed cell's, or the fixed cell's among theirs (a headline cell
+    runs more seeds), get the paired difference on the seeds both hold, Newcombe's paired interval
+    and McNemar's exact p (:mod:`sahorizon.evaluation.stats`); others the unpaired interval.
     Where the rules of a (task, disturbance) are held to one T_avg, each other fixed horizon (the
     front) is compared with fixed at that T_avg too, as the rule ``fixed <T_a>``."""
     fixed = {(s.task, s.disturbance, s.horizon): s for s in summaries if s.rule == "fixed"}
