@@ -270,12 +270,14 @@ class ConsistencyPolicy(ChunkModule):
         noise = randn(tuple(x0.shape), generator, x0.device, x0.dtype)
         x_t = self._noised(x0, t, noise)
         with torch.no_grad():  # the teacher's ODE t -> u, DDIM steps of ``skip`` levels (η = 0, unclipped)
-            x_u, level = x_t, t
+            x_u, level = x_t.clone(), t
             for _ in range(ode_steps):
-                nxt = (level - skip).clamp(min=CLEAN)
-                step, _ = self._land(x_u, teacher.net(x_u, level.clamp(min=0), cond), level, nxt)
-                x_u = torch.where((level > CLEAN).reshape(-1, 1, 1), step, x_u)
-                level = nxt
+                live = level > CLEAN  # rows already clean skip the teacher (a long solve is ~half of them)
+                if not bool(live.any()):
+                    break
+                at, nxt = level[live], (level[live] - skip).clamp(min=CLEAN)
+                x_u[live], _ = self._land(x_u[live], teacher.net(x_u[live], at, cond[live]), at, nxt)
+                level = torch.where(live, (level - skip).clamp(min=CLEAN), level)
         # the student's jumps t -> s and, for DSM on the first half of the rows, d -> clean, in one pass
         half = (rows + 1) // 2
         d = randint(k, half, generator, x0.device)
