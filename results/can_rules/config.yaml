@@ -31,26 +31,15 @@ pareto:
   - 8
   - 32
   target_avg_horizons: []
-headline:
-  episodes: 300
-  disturbances:
-  - moving
-  - jumping
 workers: 1
 threads: 1
 max_steps: null
 disturbances:
-  moving:
-    kind: moving
-    trigger_distance: 0.06
-    speed: 0.1
-    magnitude: 0.06
-    seed: 0
-  jumping:
-    kind: jumping
+  none:
+    kind: none
     trigger_distance: 0.06
     speed: 0.05
-    magnitude: 0.02
+    magnitude: 0.06
     seed: 0
 coherence:
   none:
