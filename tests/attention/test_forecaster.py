@@ -30,6 +30,33 @@ def test_predict_shapes_and_alignment():
         model.predict(x, chunk[:, :4])
 
 
+def test_traced_run_time_path_matches_the_eager_network_and_follows_its_weights():
+    import copy
+    import pickle
+
+    from sahorizon.data.rotation import actions_to_rot6d
+
+    model, rng = make()
+    x = rng.normal(size=(4, model.config.obs_dim))
+    chunk = np.concatenate([rng.normal(size=(4, 8, 3)), rng.normal(0, 0.3, (4, 8, 3)), np.ones((4, 8, 1))], axis=-1)
+
+    def eager():
+        with torch.no_grad():
+            xn, an = model.inputs(x, actions_to_rot6d(chunk))
+            return model.decode_targets(model(xn, an)).double().numpy()
+
+    np.testing.assert_allclose(model.predict(x, chunk), eager(), rtol=1e-6)  # the trace is made on batch 1
+    assert "_traced" in model.__dict__ and not any("_traced" in k for k in model.state_dict())
+    with torch.no_grad():  # an in-place weight change (an EMA update, a load) reaches the trace
+        model.head[1].bias.add_(0.5)
+    np.testing.assert_allclose(model.predict(x, chunk), eager(), rtol=1e-6)
+    twin = copy.deepcopy(model)  # the EMA copy, a pickle: no trace travels
+    assert "_traced" not in twin.__dict__ and "_traced" not in pickle.loads(pickle.dumps(model)).__dict__
+    np.testing.assert_allclose(twin.predict(x, chunk), eager(), rtol=1e-6)
+    with pytest.raises(ValueError, match=r"features must have shape \(B, \d+\)"):
+        model.predict(x[:, :3], chunk)
+
+
 def test_target_encoding_roundtrip():
     model, _ = make()
     att = torch.tensor([0.0, 0.5, 3.0, 1e4])

@@ -45,3 +45,20 @@ def test_on_a_real_policy_trace_and_its_offline_proposal():
     assert proposal is not None and proposal >= 0
     with pytest.raises(ValueError, match="needs the sampling trace"):
         DVACSpec(0.1).build().decide(chunk, {})
+
+
+def test_a_one_step_consistency_trace_is_refused_and_three_steps_serve():
+    from tests.policies.conftest import random_obs, tiny_consistency
+
+    policy = tiny_consistency()
+    obs = random_obs(policy.config.spec, batch=1)
+    rule = DVACSpec(1e9).build()
+    for steps in (1, 3):
+        traced = policy.predict_chunk(obs, generator=torch.Generator().manual_seed(0), trace=True,
+                                      num_inference_steps=steps)
+        chunk = traced.actions[0].numpy()
+        if steps == 1:  # a single estimate has no variance: every threshold would run the whole chunk
+            with pytest.raises(ValueError, match="holds 1 .*--num-inference-steps 3"):
+                rule.decide(chunk, {}, traced.trace)
+        else:
+            assert rule.decide(chunk, {}, traced.trace).exec_horizon == len(chunk)

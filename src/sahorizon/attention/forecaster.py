@@ -10,12 +10,21 @@ orders of magnitude along a demonstration (transit vs grasp), and a squared erro
 would fit the peaks only. ``eps`` (default: 1 % of the median label) keeps ``log`` finite where a
 label is ~0. ``predict`` returns SA again (``exp(y s + μ) − eps``, floored at 0).
 
+**At run time** (``predict``, once per chunk) the normalisation, the network and the decoding run as
+one TorchScript trace of :class:`_RawPath`, made on the first call in eval mode and kept beside the
+module (never in its state dict or a pickle): the eager path's Python overhead cost as much as
+the network itself, and a one-step Consistency Policy samples a chunk in ~7 ms (issue H wants the
+rule under 10 % of that). Same weights, same numbers (float32 rounding); training and
+``forward`` stay eager.
+
 Saved like policies: ``model.safetensors`` (weights, normaliser statistics, target statistics)
 and ``config.json`` (the config and the feature map), loadable without training code.
 """
 
 from __future__ import annotations
 
+import threading
+import warnings
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -29,6 +38,8 @@ from sahorizon.config import check_fields
 from sahorizon.data.normalizer import MinMaxNormalizer
 from sahorizon.data.rotation import actions_to_rot6d
 from sahorizon.model_dir import load_model_dir, save_model_dir
+
+_TRACE_LOCK = threading.Lock()  # one trace per forecaster, even when threads share it
 
 
 @dataclass(frozen=True)
@@ -88,11 +99,11 @@ class Forecaster(nn.Module):
         return self.head(self.encoder(tokens)[:, 1:]).squeeze(-1)
 
     def encode_targets(self, att: torch.Tensor) -> torch.Tensor:
-        mu, s, eps = self.target_stats
+        mu, s, eps = self.target_stats.unbind(0)
         return (torch.log(att + eps) - mu) / s
 
     def decode_targets(self, y: torch.Tensor) -> torch.Tensor:
-        mu, s, eps = self.target_stats
+        mu, s, eps = self.target_stats.unbind(0)
         return (torch.exp(y * s + mu) - eps).clamp(min=0.0)
 
     def inputs(self, x: np.ndarray, chunk_rot6d: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
@@ -106,9 +117,34 @@ class Forecaster(nn.Module):
         chunk = np.asarray(chunk, dtype=np.float64)
         if chunk.ndim != 3 or chunk.shape[1:] != (self.config.pred_horizon, 7):
             raise ValueError(f"chunk must have shape (B, {self.config.pred_horizon}, 7), got {chunk.shape}")
+        x = torch.as_tensor(np.asarray(x), dtype=torch.float32)
+        if x.ndim != 2 or x.shape[1] != self.config.obs_dim:
+            raise ValueError(f"features must have shape (B, {self.config.obs_dim}), got {tuple(x.shape)}")
+        a = torch.as_tensor(actions_to_rot6d(chunk), dtype=torch.float32)  # (B, T_H, 10)
         with torch.inference_mode():  # lighter than no_grad: this runs once per chunk at run time
-            xn, an = self.inputs(x, actions_to_rot6d(chunk))
-            return self.decode_targets(self(xn, an)).double().numpy()
+            path = self._raw_path() if not self.training else _RawPath(self)
+            return path(x, a).double().numpy()
+
+    def _raw_path(self) -> torch.jit.ScriptModule:
+        """The traced run-time path (module docstring), made once."""
+        traced = self.__dict__.get("_traced")
+        if traced is None:
+            with _TRACE_LOCK:
+                traced = self.__dict__.get("_traced")
+                if traced is None:
+                    example = (torch.zeros(1, self.config.obs_dim), torch.zeros(1, self.config.pred_horizon,
+                                                                                 self.config.action_dim))
+                    with torch.no_grad(), warnings.catch_warnings():  # records the fused inference kernels
+                        warnings.simplefilter("ignore", DeprecationWarning)  # torch 2.13 deprecates tracing;
+                        traced = torch.jit.trace(_RawPath(self), example, check_trace=False)  # export/compile are slower
+                    self.__dict__["_traced"] = traced  # a plain attribute: not a submodule, not in the state dict
+        return traced
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickles and deep copies (the EMA copy) leave the trace behind; the copy traces its own."""
+        state = self.__dict__.copy()
+        state.pop("_traced", None)
+        return state
 
     # ------------------------------------------------------------------ persistence
 
@@ -126,3 +162,21 @@ class Forecaster(nn.Module):
                     weights["target_stats"])
         model.load_state_dict(weights, strict=True)
         return model.eval()
+
+
+class _RawPath(nn.Module):
+    """Raw features ``(B, D_x)`` and rot6d chunks ``(B, T_H, 10)`` -> SA ``(B, T_H)``: normalise, the
+    forecaster's network, decode. Shares the forecaster's weights (a trace of it follows them)."""
+
+    def __init__(self, forecaster: Forecaster) -> None:
+        super().__init__()
+        self.net = forecaster
+        for key in ("obs", "action"):  # MinMaxNormalizer.normalize's bounds and formula
+            lo, hi = forecaster.normalizer.bounds(key)
+            self.register_buffer(f"{key}_lo", lo.float().clone())
+            self.register_buffer(f"{key}_hi", hi.float().clone())
+
+    def forward(self, x: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        xn = (x - self.obs_lo) / (self.obs_hi - self.obs_lo) * 2.0 - 1.0  # (B, D_x)
+        an = (actions - self.action_lo) / (self.action_hi - self.action_lo) * 2.0 - 1.0  # (B, T_H, 10)
+        return self.net.decode_targets(self.net(xn, an))  # (B, T_H)

@@ -7,7 +7,8 @@ reads only the sampling trace (:class:`~sahorizon.policies.base.SamplingTrace`).
 
 Per chunk step ``i``: ``v_i`` = the variance, over the last ``window`` clean-action estimates, of
 the commanded position (summed over x, y, z; m²). ``T_a`` = the number of leading steps whose
-``v_i`` stays at or below ``threshold``, clamped to ``[t_min, T_H]``. A larger threshold keeps
+``v_i`` stays at or below ``threshold``, clamped to ``[t_min, T_H]``. A one-step sampler (CP-1)
+leaves a single estimate, so the rule refuses its trace; CP-3's three chained estimates serve. A larger threshold keeps
 more steps, so the threshold is calibrated to T_avg like SA's C_att.
 """
 
@@ -29,6 +30,10 @@ def position_variance(trace: SamplingTrace, window: int) -> np.ndarray:
     denoised = np.asarray(trace.denoised, dtype=np.float64)  # (K, 1, T_H, 7)
     if denoised.ndim != 4 or denoised.shape[1] != 1:
         raise ValueError(f"the trace must hold (K, 1, T_H, 7) estimates, got shape {denoised.shape}")
+    if len(denoised) < 2:  # one estimate has no variance: every chunk would run whole, whatever the threshold
+        raise ValueError(f"the dvac rule compares two or more clean-action estimates and this sampling trace holds "
+                         f"{len(denoised)} (a one-step sampler); sample with more steps (e.g. --sampler cp "
+                         f"--num-inference-steps 3) or choose another rule")
     last = denoised[-min(window, len(denoised)):, 0, :, :3]  # (W, T_H, 3)
     return last.var(axis=0).sum(axis=-1)
 
