@@ -5,12 +5,12 @@ training steps/s.
     .venv/bin/python benchmarks/sampling_latency.py --out results/sampling_latency
     .venv/bin/python benchmarks/sampling_latency.py --down-dims 256,512,1024 --threads 2 --train-steps 10
 
-Lift's observation widths and T_H = 32, the CPU-default UNet (64/128/256) and forecaster (d_model
-64, 2 layers), random weights (timing does not depend on what a net learned; the student is the
+Lift's observation widths and T_H = 32, the CPU-default UNet (64/128/256) and forecasters of each
+``--forecaster-widths`` d_model (2 layers; 64 is the shipped one's, 32 the cheaper option), random weights (timing does not depend on what a net learned; the student is the
 random teacher's warm start, which runs the same network). The rule time is ``SAHorizon.decide``
-as the executor calls it: feature stacking, normalisation, the transformer, eq. 21. Medians of
+as the executor calls it: feature stacking, the traced normalisation + transformer, eq. 21. Medians of
 ``--repeats`` calls after a warm-up; run it on an otherwise idle machine. ``--out`` writes one
-JSON row per sampler and thread count (``rows.jsonl``) and the settings (``config.json``).
+JSON row per sampler, thread count and forecaster width (``rows.jsonl``) and the settings (``config.json``).
 """
 
 from __future__ import annotations
@@ -42,6 +42,8 @@ def main() -> None:
     parser.add_argument("--down-dims", default="64,128,256")
     parser.add_argument("--pred-horizon", type=int, default=32)
     parser.add_argument("--threads", type=int, nargs="+", default=[1, 2], help="torch thread counts to time")
+    parser.add_argument("--forecaster-widths", type=int, nargs="+", default=[64, 32],
+                        help="forecaster d_model values to time (64: the shipped forecasters')")
     parser.add_argument("--repeats", type=int, default=20)
     parser.add_argument("--train-steps", type=int, default=0, help="also time DP training steps (0: no)")
     parser.add_argument("--batch-size", type=int, default=256, help="training batch for --train-steps")
@@ -65,9 +67,9 @@ def main() -> None:
     student = ConsistencyPolicy.from_teacher(teacher).eval()
     features = FeatureMap.fit({k: rng.normal(size=(100, d)) for k, d in DIMS.items()}, task="lift")
     fnorm = MinMaxNormalizer.fit({"obs": rng.normal(size=(100, features.dim)), "action": rng.normal(size=(100, 10))})
-    forecaster = Forecaster(ForecasterConfig(features.dim, args.pred_horizon), features, fnorm,
-                            torch.tensor([0.0, 1.0, 1e-3])).eval()
-    rule = SAHorizon(forecaster, c_att=5.0)
+    rules = {d: SAHorizon(Forecaster(ForecasterConfig(features.dim, args.pred_horizon, d_model=d), features, fnorm,
+                                     torch.tensor([0.0, 1.0, 1e-3])).eval(), c_att=5.0)
+             for d in args.forecaster_widths}
     history = {k: rng.normal(size=(2, d)) for k, d in DIMS.items()}
     obs = {k: torch.from_numpy(v[None]).float() for k, v in history.items()}  # batch 1
     chunk = teacher.predict_chunk(obs, generator=torch.Generator().manual_seed(0))[0].double().numpy()
@@ -75,23 +77,24 @@ def main() -> None:
                 "CP-3": (student, "cp", 3), "CP-1": (student, "cp", 1)}
 
     params = sum(p.numel() for p in teacher.parameters())
+    sizes = ", ".join(f"d {d}: {sum(p.numel() for p in r.forecaster.parameters()) / 1e3:.0f} k" for d, r in rules.items())
     print(f"UNet down_dims {args.down_dims} ({params / 1e6:.1f} M parameters), T_H {args.pred_horizon}, batch 1, "
-          f"forecaster {sum(p.numel() for p in forecaster.parameters()) / 1e3:.0f} k parameters; "
-          f"medians of {args.repeats} calls")
-    print("| sampler | threads | ms per chunk | forecaster + rule, ms | rule as share of a sampling |")
-    print("|---|---|---|---|---|")
+          f"forecaster parameters {sizes}; medians of {args.repeats} calls")
+    print("| sampler | threads | ms per chunk | forecaster d_model | forecaster + rule, ms | rule as share of a sampling |")
+    print("|---|---|---|---|---|---|")
     rows = []
     for threads in args.threads:
         torch.set_num_threads(threads)
-        decide = median_ms(lambda: rule.decide(chunk, history), args.repeats * 5)
+        decide = {d: median_ms(lambda r=r: r.decide(chunk, history), args.repeats * 5) for d, r in rules.items()}
         for name, (policy, sampler, steps) in samplers.items():
             ms = median_ms(lambda p=policy, s=sampler, n=steps: p.predict_chunk(
                 obs, generator=torch.Generator().manual_seed(0), sampler=s, num_inference_steps=n), args.repeats)
-            rows.append({"sampler": name, "threads": threads, "ms_per_chunk": ms, "rule_ms": decide,
-                         "rule_share": decide / ms})
-            print(f"| {name} | {threads} | {ms:.2f} | {decide:.3f} | {decide / ms:.1%} |")
+            for d, rule_ms in decide.items():
+                rows.append({"sampler": name, "threads": threads, "ms_per_chunk": ms, "forecaster_d_model": d,
+                             "rule_ms": rule_ms, "rule_share": rule_ms / ms})
+                print(f"| {name} | {threads} | {ms:.2f} | {d} | {rule_ms:.3f} | {rule_ms / ms:.1%} |")
         fastest = {r["sampler"]: r["ms_per_chunk"] for r in rows if r["threads"] == threads}
-        print(f"|  | {threads} | DDIM-16 / CP-1 = {fastest['DDIM-16'] / fastest['CP-1']:.1f}x |  |  |")
+        print(f"|  | {threads} | DDIM-16 / CP-1 = {fastest['DDIM-16'] / fastest['CP-1']:.1f}x |  |  |  |")
 
     if args.train_steps:
         torch.set_num_threads(max(args.threads))

@@ -119,6 +119,26 @@ def test_the_loss_is_seeded_reaches_only_the_student_and_falls_on_a_fixed_batch(
     assert final < 0.7 * initial, (initial, final)
 
 
+def test_chain_steps_start_the_jumps_only_from_the_samplers_levels():
+    teacher = tiny_diffusion()
+    student = ConsistencyPolicy.from_teacher(teacher).train()
+    batch = random_batch(teacher, batch=16)
+    seen = []
+    hook = student.net.register_forward_pre_hook(lambda _, args: seen.append((args[0], args[1])))
+    for chain_steps in (0, 3, 1):
+        seen.clear()
+        student.distillation_loss(batch, teacher, gen(3), target="cm", chain_steps=chain_steps)
+        x, levels = seen[0]  # the student's first pass: the 16 jumps t -> s, then the DSM half
+        starts = set(levels[:16].tolist())
+        if chain_steps:
+            assert starts <= set(student.config.chain(chain_steps)) and student.config.top in starts
+        else:
+            assert len(starts) > 3
+    hook.remove()
+    with pytest.raises(ValueError, match="chain_steps must lie in"):
+        student.distillation_loss(batch, teacher, gen(3), chain_steps=student.config.top + 1)
+
+
 @pytest.mark.parametrize("steps", [1, 3])
 def test_sampling_is_seeded_runs_its_jumps_and_traces_each(steps):
     policy = tiny_consistency(num_inference_steps=steps)

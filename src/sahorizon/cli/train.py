@@ -104,6 +104,9 @@ def consistency(
     dsm_weight: Annotated[float, typer.Option(help="Weight of the denoising term next to the CTM term (CP: 1).")] = 1.0,
     dsm_level: Annotated[str, typer.Option(help="The denoising term's jumps: clean (CP's code) or same (CTM's "
                                                  "denoiser at its own level, apart from the jump to clean).")] = "clean",
+    chain_steps: Annotated[int, typer.Option(help="N > 0: jumps start only from the levels an N-step sampling "
+                                                   "starts from (3: 90/60/30, CP-1's top among them); 0: any "
+                                                   "level, as CP.")] = 0,
     num_inference_steps: Annotated[int, typer.Option(help="Jumps the checkpoint samples with by default "
                                                           "(1 or 3; `eval --num-inference-steps` overrides).")] = 1,
     eval_every: EvalEvery = 0,
@@ -123,7 +126,7 @@ def consistency(
     try:
         cfg = DistillConfig(teacher=str(teacher), data=str(data), out=str(out), seed=seed, steps=steps,
                             batch_size=batch_size, lr=lr, warmup_steps=warmup_steps, ode_steps=ode_steps, skip=skip,
-                            target=target, dsm_weight=dsm_weight, dsm_level=dsm_level,
+                            target=target, dsm_weight=dsm_weight, dsm_level=dsm_level, chain_steps=chain_steps,
                             num_inference_steps=num_inference_steps, eval_every=eval_every, eval_episodes=eval_episodes, eval_workers=eval_workers, exec_horizon=exec_horizon,
                             keep_best=keep_best, save_every=save_every, threads=threads)
     except ValueError as err:

@@ -29,7 +29,9 @@ on an 80-bin grid is about the same share of its noise range); the CTM term comp
 with the stop-gradient student's jump ``u → s``, both carried on to clean by the stop-gradient
 student (CP's target network has EMA rate 0: the current weights, detached), as a mean squared
 error (weighted, below); ``target="cm"`` instead lands every jump on clean (plain consistency
-distillation, CP's ``ctm_to_cm``). The DSM term is the teacher's own ε loss on the student's
+distillation, CP's ``ctm_to_cm``). ``chain_steps`` n restricts the jumps' start levels to those an n-step sampling uses (the top one
+fed pure noise, as at sampling time): the student's capacity goes where it is used, a departure
+from CP, which trains every level. The DSM term is the teacher's own ε loss on the student's
 jumps to clean (CP's code; ``dsm_level="same"``: at their own level, CTM's ``g_θ(x_t, t, t)``), on
 half the batch's windows (as CP). CP applies an
 element-wise "Huber" with δ ≈ 0.007 to the squared error, which is the squared error for all but
@@ -245,13 +247,15 @@ class ConsistencyPolicy(ChunkModule):
     def distillation_loss(self, batch: Mapping[str, Any], teacher: DiffusionPolicy,
                           generator: torch.Generator | None = None, ode_steps: int = 1,
                           dsm_weight: float = 1.0, target: str = "ctm", skip: int | None = None,
-                          dsm_level: str = "clean") -> tuple[torch.Tensor, dict[str, float]]:
+                          dsm_level: str = "clean", chain_steps: int = 0) -> tuple[torch.Tensor, dict[str, float]]:
         """CTM (``target="ctm"``) or plain consistency distillation (``"cm"``: every jump to clean)
         + ``dsm_weight`` · DSM (module docstring) on a raw batch ``{"obs": {key: (B, To, D)},
         "action": (B, T_H, A)}`` -> the scalar loss and its two terms. ``skip``: levels per teacher
         DDIM step (None: DDIM-16's spacing, ``K // 16``). ``dsm_level``: the DSM jumps land on clean
         (CP's code) or stay at their own level (``"same"``: CTM's ``g_θ(x_t, t, t)``, the denoiser apart
-        from the jump to clean, which the consistency term trains on the same inputs)."""
+        from the jump to clean, which the consistency term trains on the same inputs). ``chain_steps`` n > 0:
+        the jumps start only from the levels an n-step sampling starts from (``chain(n)``; 90/60/30 for
+        n = 3, whose top is also CP-1's), the top one from pure noise as the sampler's (0: any level)."""
         check_choice("target", target, TARGETS)
         check_choice("dsm_level", dsm_level, DSM_LEVELS)
         skip = self.config.ddim16_spacing if skip is None else skip
@@ -261,7 +265,13 @@ class ConsistencyPolicy(ChunkModule):
         rows = cond.shape[0]
         x0 = self._normalized_actions(batch, rows)  # (B, T_H, A)
         k = self.config.top + 1
-        t = randint(k, rows, generator, x0.device)
+        if chain_steps < 0 or chain_steps > self.config.top:
+            raise ValueError(f"chain_steps must lie in [0, {self.config.top}], got {chain_steps}")
+        if chain_steps:
+            starts = torch.tensor(self.config.chain(chain_steps), device=x0.device)
+            t = starts[randint(len(starts), rows, generator, x0.device)]
+        else:
+            t = randint(k, rows, generator, x0.device)
         u = (t - ode_steps * skip).clamp(min=CLEAN)
         s = (rand(rows, generator, x0.device) * (u + 2)).floor().long().clamp(max=u + 1) - 1  # U{-1..u}
         clean = torch.full_like(s, CLEAN)
@@ -269,6 +279,8 @@ class ConsistencyPolicy(ChunkModule):
             s = clean
         noise = randn(tuple(x0.shape), generator, x0.device, x0.dtype)
         x_t = self._noised(x0, t, noise)
+        if chain_steps:  # the sampler's first jump starts from N(0, I), not from a noised demonstration
+            x_t = torch.where((t == self.config.top).reshape(-1, 1, 1), noise, x_t)
         with torch.no_grad():  # the teacher's ODE t -> u, DDIM steps of ``skip`` levels (η = 0, unclipped)
             x_u, level = x_t.clone(), t
             for _ in range(ode_steps):

@@ -46,6 +46,7 @@ class DistillConfig:
     target: str = "ctm"  # where the distilled jumps land: any lower level (CP's CTM) or "cm", clean
     dsm_weight: float = 1.0  # CP's weight of the denoising term
     dsm_level: str = "clean"  # the denoising term's jumps: to clean (CP's code) or "same" level (CTM's g(x_t, t, t))
+    chain_steps: int = 0  # n > 0: jumps start only from an n-step sampling's levels (0: any level, CP's)
     num_inference_steps: int = 1  # the checkpoint's default jumps, used by the selection rollouts
     eval_every: int = 0
     eval_episodes: int = 10
@@ -65,8 +66,8 @@ class DistillConfig:
             value = getattr(self, name)
             if value is not None and value < 1:
                 raise ValueError(f"{name} must be >= 1, got {value}")
-        if self.eval_every < 0 or self.warmup_steps < 0 or self.seed < 0:
-            raise ValueError("eval_every, warmup_steps and seed must be non-negative")
+        if self.eval_every < 0 or self.warmup_steps < 0 or self.seed < 0 or self.chain_steps < 0:
+            raise ValueError("eval_every, warmup_steps, seed and chain_steps must be non-negative")
         check_choice("target", self.target, TARGETS)
         check_choice("dsm_level", self.dsm_level, DSM_LEVELS)
         if self.lr <= 0 or self.dsm_weight < 0:
@@ -134,7 +135,7 @@ def distill_consistency(cfg: DistillConfig, resume: bool = False, progress: Prog
     def loss(step: int, generator: torch.Generator) -> torch.Tensor:
         idx = torch.randint(len(dataset), (cfg.batch_size,), generator=generator)
         value, _ = student.distillation_loss(dataset.batch(idx), teacher, generator, cfg.ode_steps, cfg.dsm_weight,
-                                             cfg.target, cfg.skip, cfg.dsm_level)
+                                             cfg.target, cfg.skip, cfg.dsm_level, cfg.chain_steps)
         return value
 
     loop = TrainLoop(loop_config(cfg, cfg.steps or preset.steps), student, loss, gen, state_dir=out / "state",
