@@ -14,8 +14,9 @@ label is ~0. ``predict`` returns SA again (``exp(y s + μ) − eps``, floored at
 one TorchScript trace of :class:`_RawPath`, made on the first call in eval mode and kept beside the
 module (never in its state dict or a pickle): the eager path's Python overhead cost as much as
 the network itself, and a one-step Consistency Policy samples a chunk in ~7 ms (issue H wants the
-rule under 10 % of that). Same weights, same numbers (float32 rounding); training and
-``forward`` stay eager.
+rule under 10 % of that). Same weights, same numbers (bit for bit on the shipped forecasters, any
+batch); training and ``forward`` stay eager. ``torch.export`` and ``torch.compile`` ran this
+network slower than the trace on this CPU.
 
 Saved like policies: ``model.safetensors`` (weights, normaliser statistics, target statistics)
 and ``config.json`` (the config and the feature map), loadable without training code.
@@ -135,8 +136,8 @@ class Forecaster(nn.Module):
                     example = (torch.zeros(1, self.config.obs_dim), torch.zeros(1, self.config.pred_horizon,
                                                                                  self.config.action_dim))
                     with torch.no_grad(), warnings.catch_warnings():  # records the fused inference kernels
-                        warnings.simplefilter("ignore", DeprecationWarning)  # torch 2.13 deprecates tracing;
-                        traced = torch.jit.trace(_RawPath(self), example, check_trace=False)  # export/compile are slower
+                        warnings.simplefilter("ignore", DeprecationWarning)  # torch 2.13 deprecates tracing
+                        traced = torch.jit.trace(_RawPath(self), example, check_trace=False)
                     self.__dict__["_traced"] = traced  # a plain attribute: not a submodule, not in the state dict
         return traced
 
