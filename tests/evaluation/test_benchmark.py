@@ -413,3 +413,13 @@ def test_a_consistency_student_runs_through_calibration_and_the_sa_rule(tiny_sa_
     assert all(r["cell"]["checkpoint"].endswith("student") for r in rows)
     (sa,) = [r for r in rows if r["cell"]["rule"] == "sa"]
     assert all(len(c["info"]["forecast"]) == 8 for c in sa["chunks"])
+    # CP-3 from the same checkpoint: the task entry's sampler overrides reach every episode
+    cp3 = BenchmarkConfig.from_dict({
+        "out": str(tmp_path / "bench3"), "target_avg_horizon": 4, "episodes": 1, "max_steps": 16, "rules": ["fixed"],
+        "tasks": {"lift": {"checkpoints": [str(student)], "sampler": "cp", "num_inference_steps": 3}}})
+    assert cp3.to_dict()["tasks"]["lift"]["num_inference_steps"] == 3
+    (row,) = [json.loads(line) for line in (run_benchmark(cp3) / "results.jsonl").read_text().splitlines()]
+    assert (row["spec"]["sampler"], row["spec"]["num_inference_steps"]) == ("cp", 3)
+    with pytest.raises(ValueError, match="num_inference_steps must be >= 1"):
+        BenchmarkConfig.from_dict({"out": str(tmp_path / "b"), "tasks": {"lift": {"checkpoints": ["x"],
+                                                                                   "num_inference_steps": 0}}})

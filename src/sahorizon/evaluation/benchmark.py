@@ -37,6 +37,10 @@ Example config (``benchmarks/lift_can.yaml`` is the README's)::
     disturbances: {none: {kind: none}, moving: {kind: moving, speed: 0.05}}
     tasks:
       lift: {forecaster: runs/lift_forecaster, checkpoints: [runs/lift_ddim_s0/best, runs/lift_ddim_s1/best]}
+
+A task entry may add ``sampler`` and ``num_inference_steps`` to sample its checkpoints otherwise
+than their own default (``{sampler: cp, num_inference_steps: 3}``: CP-3 from a consistency
+checkpoint that samples CP-1 by default); the rows' ``spec`` records them.
 """
 
 from __future__ import annotations
@@ -71,20 +75,31 @@ CONFIG_FILE = "config.yaml"
 @dataclass(frozen=True)
 class TaskEntry:
     """A task's policies and models: ``forecaster`` for SA, ``forecasters`` by rule name for the
-    variants of a rule that read other models (``{"sa:policy": <folder>}``)."""
+    variants of a rule that read other models (``{"sa:policy": <folder>}``); ``sampler`` and
+    ``num_inference_steps`` override the checkpoints' own (e.g. ``cp`` with 3 steps for CP-3)."""
 
     checkpoints: tuple[str, ...]
     forecaster: str | None = None
     forecasters: dict[str, str] = field(default_factory=dict)
+    sampler: str | None = None
+    num_inference_steps: int | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "checkpoints", tuple(str(c) for c in self.checkpoints))
         object.__setattr__(self, "forecasters", {str(k): str(v) for k, v in dict(self.forecasters).items()})
         if not self.checkpoints:
             raise ValueError("a task needs at least one checkpoint")
+        if self.num_inference_steps is not None and self.num_inference_steps < 1:
+            raise ValueError(f"num_inference_steps must be >= 1, got {self.num_inference_steps}")
 
     def __hash__(self) -> int:
-        return hash((self.checkpoints, self.forecaster, tuple(sorted(self.forecasters.items()))))
+        return hash((self.checkpoints, self.forecaster, tuple(sorted(self.forecasters.items())), self.sampler,
+                     self.num_inference_steps))
+
+    def sampling(self) -> dict[str, Any]:
+        """The sampler overrides that are set, as the config file spells them."""
+        return {k: v for k, v in (("sampler", self.sampler), ("num_inference_steps", self.num_inference_steps))
+                if v is not None}
 
 
 def _resolve_paths(data: dict[str, Any], base: Path) -> dict[str, Any]:
@@ -213,7 +228,8 @@ class BenchmarkConfig:
             forecasters = entry.get("forecasters") or {}
             if not isinstance(forecasters, dict) or not all(isinstance(v, str) for v in forecasters.values()):
                 raise ValueError(f"tasks.{task}.forecasters must map rule names to model folders, got {forecasters!r}")
-            tasks[task] = TaskEntry(tuple(entry["checkpoints"]), entry.get("forecaster"), forecasters)
+            tasks[task] = TaskEntry(tuple(entry["checkpoints"]), entry.get("forecaster"), forecasters,
+                                    entry.get("sampler"), entry.get("num_inference_steps"))
         if not tasks:
             raise ValueError("the config lists no tasks")
         data["tasks"] = tasks
@@ -311,7 +327,8 @@ class BenchmarkConfig:
                 "disturbances": {name: d.to_dict() for name, d in self.disturbances.items()},
                 "coherence": {name: c.to_dict() for name, c in self.coherence.items()},
                 "tasks": {name: {"checkpoints": [rel(c) for c in e.checkpoints], "forecaster": rel(e.forecaster),
-                                 **({"forecasters": {r: rel(p) for r, p in e.forecasters.items()}} if e.forecasters else {})}
+                                 **({"forecasters": {r: rel(p) for r, p in e.forecasters.items()}} if e.forecasters else {}),
+                                 **e.sampling()}
                           for name, e in self.tasks.items()}}
 
     def only(self, tasks: list[str] | None = None, checkpoints: list[str] | None = None,
@@ -373,7 +390,7 @@ def cells(cfg: BenchmarkConfig) -> list[CellKey]:
 def _base_spec(cfg: BenchmarkConfig, cell: CellKey, rule: str | None = None) -> EpisodeSpec:
     return EpisodeSpec(cell.task, cell.checkpoint, cfg.cell_rule(cell.task, rule or cell.rule, cell.horizon),
                        disturbance=cfg.disturbances[cell.disturbance], max_steps=cfg.max_steps,
-                       coherence=cfg.coherence[cell.coherence])
+                       coherence=cfg.coherence[cell.coherence], **cfg.tasks[cell.task].sampling())
 
 
 CALIBRATION_EPISODES = "calibration_episodes.jsonl"  # every calibration try's episodes, so a killed run resumes
