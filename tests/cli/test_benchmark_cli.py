@@ -35,6 +35,13 @@ def test_benchmark_cli_errors_name_the_file(tmp_path):
     assert r.exit_code == 2 and "missing.yaml" in r.output
     r = runner.invoke(app, ["benchmark", "--config", str(bad), "--checkpoint", "elsewhere"])
     assert r.exit_code == 2 and "bad.yaml" in r.output and "['elsewhere'] are not in the config" in r.output
+    # narrowed to a disturbance outside the headline's, the headline is narrowed with it (it was refused)
+    headed = tmp_path / "headed.yaml"
+    headed.write_text("out: x\ntasks: {lift: {checkpoints: [nowhere]}}\nrules: [fixed]\n"
+                      "disturbances: {none: {kind: none}, moving: {kind: moving}}\n"
+                      "headline: {episodes: 100, disturbances: [moving]}\n")
+    r = runner.invoke(app, ["benchmark", "--config", str(headed), "--disturbance", "none"])
+    assert r.exit_code == 2 and "headline" not in r.output and "nowhere" in r.output
 
 
 def test_calibrate_stops_at_an_unreachable_target_and_exits_non_zero(tiny_sa_run, tmp_path):

@@ -105,11 +105,10 @@ def benchmark(
         overrides = {k: v for k, v in (("episodes", episodes), ("workers", workers),
                                        ("out", str(out) if out else None)) if v is not None}
         if task or checkpoint or disturbance:
-            try:
-                narrowed = cfg.only(task, checkpoint, disturbance)
+            try:  # narrowed whole: the headline keeps only the disturbances that stay
+                cfg = cfg.only(task, checkpoint, disturbance)
             except ValueError as err:
                 raise ValueError(f"{config}: {err}") from None
-            overrides.update(tasks=narrowed.tasks, disturbances=narrowed.disturbances)
         cfg = replace(cfg, **overrides)
     except (FileNotFoundError, KeyError, ValueError) as err:
         typer.echo(f"error: {err}", err=True)
