@@ -6,7 +6,8 @@ training steps/s.
     .venv/bin/python benchmarks/sampling_latency.py --down-dims 256,512,1024 --threads 2 --train-steps 10
 
 Lift's observation widths and T_H = 32, the CPU-default UNet (64/128/256) and forecasters of each
-``--forecaster-widths`` d_model (2 layers; 64 is the shipped one's, 32 the cheaper option), random weights (timing does not depend on what a net learned; the student is the
+``--forecasters`` size, ``<d_model>x<layers>`` (64x2 is the shipped forecasters', 64x1 and 32x2 the
+cheaper ones; results/forecaster_width has their held-out Spearman), random weights (timing does not depend on what a net learned; the student is the
 random teacher's warm start, which runs the same network). The rule time is ``SAHorizon.decide``
 as the executor calls it: feature stacking, the traced normalisation + transformer, eq. 21. Medians of
 ``--repeats`` calls after a warm-up; run it on an otherwise idle machine. ``--out`` writes one
@@ -42,8 +43,8 @@ def main() -> None:
     parser.add_argument("--down-dims", default="64,128,256")
     parser.add_argument("--pred-horizon", type=int, default=32)
     parser.add_argument("--threads", type=int, nargs="+", default=[1, 2], help="torch thread counts to time")
-    parser.add_argument("--forecaster-widths", type=int, nargs="+", default=[64, 32],
-                        help="forecaster d_model values to time (64: the shipped forecasters')")
+    parser.add_argument("--forecasters", nargs="+", default=["64x2", "64x1"],
+                        help="forecaster sizes to time, <d_model>x<layers> (64x2: the shipped forecasters')")
     parser.add_argument("--repeats", type=int, default=20)
     parser.add_argument("--train-steps", type=int, default=0, help="also time DP training steps (0: no)")
     parser.add_argument("--batch-size", type=int, default=256, help="training batch for --train-steps")
@@ -67,9 +68,12 @@ def main() -> None:
     student = ConsistencyPolicy.from_teacher(teacher).eval()
     features = FeatureMap.fit({k: rng.normal(size=(100, d)) for k, d in DIMS.items()}, task="lift")
     fnorm = MinMaxNormalizer.fit({"obs": rng.normal(size=(100, features.dim)), "action": rng.normal(size=(100, 10))})
-    rules = {d: SAHorizon(Forecaster(ForecasterConfig(features.dim, args.pred_horizon, d_model=d), features, fnorm,
-                                     torch.tensor([0.0, 1.0, 1e-3])).eval(), c_att=5.0)
-             for d in args.forecaster_widths}
+    def forecaster(size: str) -> Forecaster:
+        width, layers = (int(v) for v in size.split("x"))
+        config = ForecasterConfig(features.dim, args.pred_horizon, d_model=width, n_layers=layers)
+        return Forecaster(config, features, fnorm, torch.tensor([0.0, 1.0, 1e-3])).eval()
+
+    rules = {size: SAHorizon(forecaster(size), c_att=5.0) for size in args.forecasters}
     history = {k: rng.normal(size=(2, d)) for k, d in DIMS.items()}
     obs = {k: torch.from_numpy(v[None]).float() for k, v in history.items()}  # batch 1
     chunk = teacher.predict_chunk(obs, generator=torch.Generator().manual_seed(0))[0].double().numpy()
@@ -77,10 +81,10 @@ def main() -> None:
                 "CP-3": (student, "cp", 3), "CP-1": (student, "cp", 1)}
 
     params = sum(p.numel() for p in teacher.parameters())
-    sizes = ", ".join(f"d {d}: {sum(p.numel() for p in r.forecaster.parameters()) / 1e3:.0f} k" for d, r in rules.items())
+    sizes = ", ".join(f"{d}: {sum(p.numel() for p in r.forecaster.parameters()) / 1e3:.0f} k" for d, r in rules.items())
     print(f"UNet down_dims {args.down_dims} ({params / 1e6:.1f} M parameters), T_H {args.pred_horizon}, batch 1, "
           f"forecaster parameters {sizes}; medians of {args.repeats} calls")
-    print("| sampler | threads | ms per chunk | forecaster d_model | forecaster + rule, ms | rule as share of a sampling |")
+    print("| sampler | threads | ms per chunk | forecaster (d_model x layers) | forecaster + rule, ms | rule as share of a sampling |")
     print("|---|---|---|---|---|---|")
     rows = []
     for threads in args.threads:
@@ -90,7 +94,7 @@ def main() -> None:
             ms = median_ms(lambda p=policy, s=sampler, n=steps: p.predict_chunk(
                 obs, generator=torch.Generator().manual_seed(0), sampler=s, num_inference_steps=n), args.repeats)
             for d, rule_ms in decide.items():
-                rows.append({"sampler": name, "threads": threads, "ms_per_chunk": ms, "forecaster_d_model": d,
+                rows.append({"sampler": name, "threads": threads, "ms_per_chunk": ms, "forecaster": d,
                              "rule_ms": rule_ms, "rule_share": rule_ms / ms})
                 print(f"| {name} | {threads} | {ms:.2f} | {d} | {rule_ms:.3f} | {rule_ms / ms:.1%} |")
         fastest = {r["sampler"]: r["ms_per_chunk"] for r in rows if r["threads"] == threads}
