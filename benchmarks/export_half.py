@@ -7,7 +7,8 @@ The demo's shipped policy (``artifacts/lift_policy``) was made so, from the READ
         --eval-every 500 --threads 1          # best/ = the step-1500 checkpoint (selection 10/10)
     .venv/bin/python benchmarks/export_half.py runs/lift_ddim_lr5e-4_s0/best artifacts/lift_policy
 
-It then checks that the copy's chunks match the original's (same seed) to float16 precision.
+It then checks that the copy's chunks match the original's (same seed) to float16 precision, in
+rot6d (the consistency student of ``artifacts/lift_cp`` too, from ``runs/lift_cp/best``).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import numpy as np
 import torch
 from safetensors.torch import load_file, save_file
 
+from sahorizon.data.rotation import actions_to_rot6d
 from sahorizon.policies import load_policy
 
 
@@ -37,10 +39,12 @@ def main() -> None:
     shutil.copy(args.checkpoint / "config.json", args.out / "config.json")
     a, b = load_policy(args.checkpoint), load_policy(args.out)
     obs = {k: np.zeros((1, a.spec.obs_horizon, d), dtype=np.float32) for k, d in dict(a.config.obs_dims).items()}
-    ca = a.predict_chunk(obs, generator=torch.Generator().manual_seed(0)).numpy()
-    cb = b.predict_chunk(obs, generator=torch.Generator().manual_seed(0)).numpy()
+    ca = actions_to_rot6d(a.predict_chunk(obs, generator=torch.Generator().manual_seed(0)).numpy())
+    cb = actions_to_rot6d(b.predict_chunk(obs, generator=torch.Generator().manual_seed(0)).numpy())
     size = (args.out / "model.safetensors").stat().st_size / 2**20
-    print(f"wrote {args.out} ({size:.1f} MiB); max |chunk difference| {np.abs(ca - cb).max():.2e}")
+    # compared in rot6d: near a half turn (top-down grasps) an axis-angle flips sign under any rounding
+    print(f"wrote {args.out} ({size:.1f} MiB); max |chunk difference| {np.abs(ca - cb).max():.2e} "
+          f"(position, rot6d, gripper)")
 
 
 if __name__ == "__main__":
