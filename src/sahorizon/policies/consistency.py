@@ -29,9 +29,9 @@ on an 80-bin grid is about the same share of its noise range); the CTM term comp
 with the stop-gradient student's jump ``u → s``, both carried on to clean by the stop-gradient
 student (CP's target network has EMA rate 0: the current weights, detached), as a mean squared
 error (weighted, below); ``target="cm"`` instead lands every jump on clean (plain consistency
-distillation, CP's ``ctm_to_cm``). ``chain_steps`` n restricts the jumps' start levels to those an n-step sampling uses (the top one
-fed pure noise, as at sampling time): the student's capacity goes where it is used, a departure
-from CP, which trains every level. The DSM term is the teacher's own ε loss on the student's
+distillation, CP's ``ctm_to_cm``). ``chain_steps`` n restricts the jumps' start levels to those
+an n-step sampling uses (the top one fed pure noise, as at sampling time): the student's capacity
+goes where it is used, a departure from CP, which trains every level. The DSM term is the teacher's own ε loss on the student's
 jumps to clean (CP's code; ``dsm_level="same"``: at their own level, CTM's ``g_θ(x_t, t, t)``), on
 half the batch's windows (as CP). CP applies an
 element-wise "Huber" with δ ≈ 0.007 to the squared error, which is the squared error for all but
@@ -287,9 +287,9 @@ class ConsistencyPolicy(ChunkModule):
                 live = level > CLEAN  # rows already clean skip the teacher (a long solve is ~half of them)
                 if not bool(live.any()):
                     break
-                at, nxt = level[live], (level[live] - skip).clamp(min=CLEAN)
-                x_u[live], _ = self._land(x_u[live], teacher.net(x_u[live], at, cond[live]), at, nxt)
-                level = torch.where(live, (level - skip).clamp(min=CLEAN), level)
+                at, nxt = level[live], (level - skip).clamp(min=CLEAN)
+                x_u[live], _ = self._land(x_u[live], teacher.net(x_u[live], at, cond[live]), at, nxt[live])
+                level = nxt
         # the student's jumps t -> s and, for DSM on the first half of the rows, d -> clean, in one pass
         half = (rows + 1) // 2
         d = randint(k, half, generator, x0.device)

@@ -7,9 +7,9 @@ reads only the sampling trace (:class:`~sahorizon.policies.base.SamplingTrace`).
 
 Per chunk step ``i``: ``v_i`` = the variance, over the last ``window`` clean-action estimates, of
 the commanded position (summed over x, y, z; m²). ``T_a`` = the number of leading steps whose
-``v_i`` stays at or below ``threshold``, clamped to ``[t_min, T_H]``. A one-step sampler (CP-1)
-leaves a single estimate, so the rule refuses its trace; CP-3's three chained estimates serve. A larger threshold keeps
-more steps, so the threshold is calibrated to T_avg like SA's C_att.
+``v_i`` stays at or below ``threshold``, clamped to ``[t_min, T_H]``. A larger threshold keeps
+more steps, so the threshold is calibrated to T_avg like SA's C_att. A one-step sampler (CP-1)
+leaves a single estimate, so the rule refuses its trace; CP-3's three chained estimates serve.
 """
 
 from __future__ import annotations
