@@ -69,3 +69,25 @@ def test_a_teacher_of_another_kind_or_layout_is_refused_naming_it(lift_demos, ti
     r = CliRunner().invoke(app, ["train", "consistency", "--teacher", str(other_kind), "--data", str(lift_demos),
                                  "--out", str(tmp_path / "o3"), "--steps", "2", "--threads", "1"])
     assert r.exit_code == 2 and "a 'consistency' policy checkpoint" in r.output and "Traceback" not in r.output
+
+
+def test_init_continues_from_an_earlier_student_and_refuses_other_kinds(lift_demos, tiny_sa_run, tmp_path):
+    teacher = str(_teacher(tiny_sa_run))
+    first = distill_consistency(DistillConfig(teacher, str(lift_demos), str(tmp_path / "a"), **TINY))
+    start = load_policy(first.out / "final")
+    cfg = DistillConfig(teacher, str(lift_demos), str(tmp_path / "b"), **(TINY | {"steps": 2, "init": str(first.out / "final"),
+                                                                               "num_inference_steps": 3}))
+    second = distill_consistency(cfg)
+    moved = load_policy(second.out / "final")
+    assert moved.config.num_inference_steps == 3
+    a, b = start.state_dict(), moved.state_dict()
+    assert a.keys() == b.keys() and not all(torch.equal(a[k], b[k]) for k in a)  # trained on from the student
+    warm = ConsistencyPolicy.from_teacher(load_policy(teacher)).state_dict()
+
+    def distance(x, y):
+        return sum(float((x[k].double() - y[k].double()).pow(2).sum()) for k in x)
+
+    assert distance(b, a) < distance(b, warm)  # two steps on from the student, not from the teacher's warm start
+    with pytest.raises(ValueError, match="--init takes a consistency student"):
+        distill_consistency(DistillConfig(teacher, str(lift_demos), str(tmp_path / "c"), **(TINY | {"init": teacher})))
+

@@ -12,7 +12,7 @@ observation layout than ``data`` holds (a policy of another task) is refused, na
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -47,6 +47,7 @@ class DistillConfig:
     dsm_weight: float = 1.0  # CP's weight of the denoising term
     dsm_level: str = "clean"  # the denoising term's jumps: to clean (CP's code) or "same" level (CTM's g(x_t, t, t))
     chain_steps: int = 0  # n > 0: jumps start only from an n-step sampling's levels (0: any level, CP's)
+    init: str | None = None  # a student of the same teacher to start from (None: the teacher's warm start)
     num_inference_steps: int = 1  # the checkpoint's default jumps, used by the selection rollouts
     eval_every: int = 0
     eval_episodes: int = 10
@@ -105,6 +106,20 @@ def load_teacher(path: str | Path) -> DiffusionPolicy:
     return teacher.requires_grad_(False).eval()
 
 
+def load_student(path: str | Path, teacher: DiffusionPolicy, teacher_path: str | Path,
+                 num_inference_steps: int) -> ConsistencyPolicy:
+    """A consistency checkpoint of ``teacher`` to continue from (float32, trainable), or a one-line
+    error naming it: another kind of policy, or a student of other teacher settings."""
+    student = load_policy(path)
+    if not isinstance(student, ConsistencyPolicy):
+        raise ValueError(f"{path}: a {type(student).name!r} policy checkpoint; --init takes a consistency student")
+    if student.config.teacher != teacher.config:
+        raise ValueError(f"{path}: a student of another teacher than {teacher_path} (its settings differ)")
+    fresh = ConsistencyPolicy(replace(student.config, num_inference_steps=num_inference_steps), student.normalizer)
+    fresh.load_state_dict(student.state_dict())
+    return fresh.float().train()
+
+
 def check_layout(teacher: DiffusionPolicy, teacher_path: str | Path, dataset: SequenceDataset, data: str | Path) -> None:
     """The teacher reads what ``data`` holds, key by key and width by width."""
     have = dict(dataset.obs_dims)
@@ -121,7 +136,8 @@ def distill_consistency(cfg: DistillConfig, resume: bool = False, progress: Prog
     are consistency checkpoints that ``load_policy`` reads on their own."""
     torch.set_num_threads(cfg.threads)
     out = Path(cfg.out)
-    open_run(out, DISTILL_RUN, cfg, DistillConfig.from_dict, resume, overwrite, inputs=(cfg.data, cfg.teacher))
+    open_run(out, DISTILL_RUN, cfg, DistillConfig.from_dict, resume, overwrite,
+             inputs=(cfg.data, cfg.teacher) + ((cfg.init,) if cfg.init else ()))
     teacher = load_teacher(cfg.teacher)
     t = teacher.config
     task = demo_task(cfg.data, t.obs_keys)
@@ -129,7 +145,8 @@ def distill_consistency(cfg: DistillConfig, resume: bool = False, progress: Prog
     dataset = SequenceDataset(cfg.data, task=task, obs_keys=t.obs_keys, obs_horizon=t.obs_horizon,
                               pred_horizon=t.pred_horizon, split="train", rot6d=t.rot6d)
     check_layout(teacher, cfg.teacher, dataset, cfg.data)
-    student = ConsistencyPolicy.from_teacher(teacher, cfg.num_inference_steps)
+    student = ConsistencyPolicy.from_teacher(teacher, cfg.num_inference_steps) if cfg.init is None else \
+        load_student(cfg.init, teacher, cfg.teacher, cfg.num_inference_steps)
     gen = torch.Generator().manual_seed(cfg.seed)
 
     def loss(step: int, generator: torch.Generator) -> torch.Tensor:
