@@ -1,13 +1,18 @@
-"""Paired success of policies on the same test seeds, from benchmark rows: issue H's consistency
-students (CP-1, CP-3) against their DDIM-16 teacher, at one rule and disturbance.
+"""Paired success of policies on the same test seeds, from benchmark rows in several folders: issue
+H's consistency students (CP-1, CP-3) against their DDIM-16 teacher, or issue G's fixed T_a 4 with a
+coherence option against fixed 16 without, at one rule and disturbance.
 
-    .venv/bin/python benchmarks/policy_pairs.py results/lift_rules results/lift_cp --task lift \\
-        --disturbance none --rule fixed --horizon 16 --out results/lift_cp/pairs.jsonl
+    .venv/bin/python benchmarks/policy_pairs.py results/lift_rules results/lift_cp1 results/lift_cp3 \\
+        --task lift --out results/lift_cp_pairs/rows.jsonl
+    .venv/bin/python benchmarks/policy_pairs.py results/can_rules results/can_coherence --task can \\
+        --horizon 16 4 --disturbance jumping
 
-A policy is a (checkpoint, sampler, steps) of the rows' ``spec``. The first folder's policy is the
-reference (the teacher); every other policy is paired with it on the seeds both ran: success of
-each, the paired difference (other − reference) with its Newcombe interval and the exact McNemar
-p-value (``sahorizon.evaluation.stats``), and the samplings' mean time per chunk from the rows.
+A policy is a (checkpoint, sampler, steps) of the rows' ``spec``, at a horizon of ``--horizon``, with
+the cell's coherence option. The first folder's policy at the first ``--horizon`` without an option
+is the reference (a policy's rows from several folders are pooled by seed); every other one is
+paired with it on the seeds both ran: success of each, the
+paired difference (other − reference) with its Newcombe interval and the exact McNemar p-value
+(``sahorizon.evaluation.stats``), and the samplings' mean time per chunk from the rows.
 """
 
 from __future__ import annotations
@@ -19,10 +24,13 @@ from pathlib import Path
 import numpy as np
 
 
-def policy_label(spec: dict) -> str:
+def policy_label(spec: dict, horizon: int, coherence: str, horizons: list[int]) -> str:
     sampler = spec.get("sampler") or "default"
     steps = spec.get("num_inference_steps")
-    return f"{spec['checkpoint']} ({sampler}{'' if steps is None else f' {steps}'})"
+    label = f"{spec['checkpoint']} ({sampler}{'' if steps is None else f' {steps}'})"
+    if len(horizons) > 1:
+        label += f" T_a {horizon}"
+    return label if coherence == "none" else f"{label} + {coherence}"
 
 
 def main() -> None:
@@ -31,7 +39,8 @@ def main() -> None:
     parser.add_argument("--task", required=True)
     parser.add_argument("--disturbance", default="none")
     parser.add_argument("--rule", default="fixed")
-    parser.add_argument("--horizon", type=int, default=16)
+    parser.add_argument("--horizon", type=int, nargs="+", default=[16],
+                        help="the rule's horizon(s); the reference is at the first")
     parser.add_argument("--out", type=Path, default=None, help="JSON lines, one per compared policy")
     args = parser.parse_args()
 
@@ -42,6 +51,7 @@ def main() -> None:
     policies: dict[str, dict[int, bool]] = {}
     seconds: dict[str, list[float]] = {}
     order: list[str] = []
+    candidates: list[str] = []  # the reference: the first folder's, at the first horizon, without an option
     for folder in args.folders:
         log = episode_log(folder)
         if not log.exists():
@@ -50,15 +60,22 @@ def main() -> None:
         rows_now, _ = current_rows(log.read(), cals.read() if cals.exists() else [])  # not the superseded ones
         for row in unique(rows_now, where=str(folder)):
             cell = row.cell
-            if cell is None or (cell.task, cell.disturbance, cell.rule, cell.horizon) != (
-                    args.task, args.disturbance, args.rule, args.horizon):
+            if cell is None or (cell.task, cell.disturbance, cell.rule) != (args.task, args.disturbance, args.rule) \
+                    or cell.horizon not in args.horizon:
                 continue
-            label = policy_label(row.spec)
+            label = policy_label(row.spec, cell.horizon, cell.coherence, args.horizon)
             if label not in policies:
                 policies[label], seconds[label] = {}, []
                 order.append(label)
+                if folder == args.folders[0] and cell.horizon == args.horizon[0] and cell.coherence == "none":
+                    candidates.append(label)
             policies[label][row.seed] = bool(row.success)
             seconds[label].append(row.mean_sample_seconds)
+    if not candidates:
+        raise SystemExit(f"{args.folders[0]}: no {args.task}/{args.disturbance}/{args.rule} {args.horizon[0]} rows "
+                         f"without a coherence option to pair against")
+    order.remove(candidates[0])
+    order.insert(0, candidates[0])
     if len(order) < 2:
         raise SystemExit(f"found {len(order)} policies with {args.task}/{args.disturbance}/{args.rule} "
                          f"{args.horizon} rows in {[str(f) for f in args.folders]}; need a reference and another")
@@ -71,7 +88,7 @@ def main() -> None:
         ms = float(np.mean(seconds[label])) * 1e3
         row = {"policy": label, "success": float(np.mean(list(runs.values()))), "episodes": len(runs),
                "ms_per_chunk": ms, "task": args.task, "disturbance": args.disturbance, "rule": args.rule,
-               "horizon": args.horizon}
+               "horizons": args.horizon}
         if label != reference:
             counts = pair(runs, policies[reference])
             low, high = paired_interval(counts)
