@@ -7,11 +7,12 @@ training steps/s.
 
 Lift's observation widths and T_H = 32, the CPU-default UNet (64/128/256) and forecasters of each
 ``--forecasters`` size, ``<d_model>x<layers>`` (64x2 is the shipped forecasters', 64x1 and 32x2 the
-cheaper ones; results/forecaster_width has their held-out Spearman), random weights (timing does not depend on what a net learned; the student is the
-random teacher's warm start, which runs the same network). The rule time is ``SAHorizon.decide``
-as the executor calls it: feature stacking, the traced normalisation + transformer, eq. 21. Medians of
-``--repeats`` calls after a warm-up; run it on an otherwise idle machine. ``--out`` writes one
-JSON row per sampler, thread count and forecaster width (``rows.jsonl``) and the settings (``config.json``).
+cheaper ones; results/forecaster_width has their held-out Spearman), random weights (timing does
+not depend on what a net learned; the student is the random teacher's warm start, which runs the
+same network). The rule time is ``SAHorizon.decide`` as the executor calls it: feature stacking,
+the traced normalisation + transformer, eq. 21. Medians of ``--repeats`` calls after a warm-up;
+run it on an otherwise idle machine. ``--out`` writes one JSON row per sampler, thread count and
+forecaster size (``rows.jsonl``) and the settings (``config.json``).
 """
 
 from __future__ import annotations
@@ -84,7 +85,8 @@ def main() -> None:
     sizes = ", ".join(f"{d}: {sum(p.numel() for p in r.forecaster.parameters()) / 1e3:.0f} k" for d, r in rules.items())
     print(f"UNet down_dims {args.down_dims} ({params / 1e6:.1f} M parameters), T_H {args.pred_horizon}, batch 1, "
           f"forecaster parameters {sizes}; medians of {args.repeats} calls")
-    print("| sampler | threads | ms per chunk | forecaster (d_model x layers) | forecaster + rule, ms | rule as share of a sampling |")
+    print("| sampler | threads | ms per chunk | forecaster (d_model x layers) | forecaster + rule, ms "
+          "| rule as share of a sampling |")
     print("|---|---|---|---|---|---|")
     rows = []
     for threads in args.threads:

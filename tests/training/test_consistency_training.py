@@ -75,8 +75,8 @@ def test_init_continues_from_an_earlier_student_and_refuses_other_kinds(lift_dem
     teacher = str(_teacher(tiny_sa_run))
     first = distill_consistency(DistillConfig(teacher, str(lift_demos), str(tmp_path / "a"), **TINY))
     start = load_policy(first.out / "final")
-    cfg = DistillConfig(teacher, str(lift_demos), str(tmp_path / "b"), **(TINY | {"steps": 2, "init": str(first.out / "final"),
-                                                                               "num_inference_steps": 3}))
+    cont = {"steps": 2, "init": str(first.out / "final"), "num_inference_steps": 3}
+    cfg = DistillConfig(teacher, str(lift_demos), str(tmp_path / "b"), **(TINY | cont))
     second = distill_consistency(cfg)
     moved = load_policy(second.out / "final")
     assert moved.config.num_inference_steps == 3

@@ -137,6 +137,9 @@ class Forecaster(nn.Module):
                                                                                  self.config.action_dim))
                     with torch.no_grad(), warnings.catch_warnings():  # records the fused inference kernels
                         warnings.simplefilter("ignore", DeprecationWarning)  # torch 2.13 deprecates tracing
+                        # the normaliser's width check reads shapes, which are fixed for a forecaster
+                        warnings.filterwarnings("ignore", category=torch.jit.TracerWarning,
+                                                module="sahorizon.data.normalizer")
                         traced = torch.jit.trace(_RawPath(self), example, check_trace=False)
                     self.__dict__["_traced"] = traced  # a plain attribute: not a submodule, not in the state dict
         return traced
@@ -166,18 +169,13 @@ class Forecaster(nn.Module):
 
 
 class _RawPath(nn.Module):
-    """Raw features ``(B, D_x)`` and rot6d chunks ``(B, T_H, 10)`` -> SA ``(B, T_H)``: normalise, the
-    forecaster's network, decode. Shares the forecaster's weights (a trace of it follows them)."""
+    """Raw features ``(B, D_x)`` and rot6d chunks ``(B, T_H, 10)`` -> SA ``(B, T_H)``: the forecaster's
+    normaliser, network and decoding. Shares its weights (a trace of it follows them)."""
 
     def __init__(self, forecaster: Forecaster) -> None:
         super().__init__()
         self.net = forecaster
-        for key in ("obs", "action"):  # MinMaxNormalizer.normalize's bounds and formula
-            lo, hi = forecaster.normalizer.bounds(key)
-            self.register_buffer(f"{key}_lo", lo.float().clone())
-            self.register_buffer(f"{key}_hi", hi.float().clone())
 
     def forward(self, x: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-        xn = (x - self.obs_lo) / (self.obs_hi - self.obs_lo) * 2.0 - 1.0  # (B, D_x)
-        an = (actions - self.action_lo) / (self.action_hi - self.action_lo) * 2.0 - 1.0  # (B, T_H, 10)
+        xn, an = self.net.normalizer.normalize("obs", x), self.net.normalizer.normalize("action", actions)
         return self.net.decode_targets(self.net(xn, an))  # (B, T_H)

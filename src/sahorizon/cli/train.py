@@ -131,7 +131,8 @@ def consistency(
                             batch_size=batch_size, lr=lr, warmup_steps=warmup_steps, ode_steps=ode_steps, skip=skip,
                             target=target, dsm_weight=dsm_weight, dsm_level=dsm_level, chain_steps=chain_steps,
                             init=None if init is None else str(init),
-                            num_inference_steps=num_inference_steps, eval_every=eval_every, eval_episodes=eval_episodes, eval_workers=eval_workers, exec_horizon=exec_horizon,
+                            num_inference_steps=num_inference_steps, eval_every=eval_every,
+                            eval_episodes=eval_episodes, eval_workers=eval_workers, exec_horizon=exec_horizon,
                             keep_best=keep_best, save_every=save_every, threads=threads)
     except ValueError as err:
         raise typer.BadParameter(str(err)) from None

@@ -31,11 +31,11 @@ student (CP's target network has EMA rate 0: the current weights, detached), as 
 error (weighted, below); ``target="cm"`` instead lands every jump on clean (plain consistency
 distillation, CP's ``ctm_to_cm``). ``chain_steps`` n restricts the jumps' start levels to those
 an n-step sampling uses (the top one fed pure noise, as at sampling time): the student's capacity
-goes where it is used, a departure from CP, which trains every level. The DSM term is the teacher's own ε loss on the student's
-jumps to clean (CP's code; ``dsm_level="same"``: at their own level, CTM's ``g_θ(x_t, t, t)``), on
-half the batch's windows (as CP). CP applies an
-element-wise "Huber" with δ ≈ 0.007 to the squared error, which is the squared error for all but
-tiny residuals; ours is the squared error.
+goes where it is used, a departure from CP, which trains every level. The DSM term is the
+teacher's own ε loss on the student's jumps to clean (CP's code; ``dsm_level="same"``: at their own
+level, CTM's ``g_θ(x_t, t, t)``), on half the batch's windows (as CP). CP applies an element-wise
+"Huber" with δ ≈ 0.007 to the squared error, which is the squared error for all but tiny residuals;
+ours is the squared error.
 
 **The top level.** The student jumps from levels ``0..top`` only, ``top`` = 90 by default, where
 its teacher's DDIM-16 starts from ``N(0, I)``. At the schedule's last timestep (99, ᾱ ≈ 2e-7) the
@@ -296,7 +296,8 @@ class ConsistencyPolicy(ChunkModule):
         noise_d = randn((half, *x0.shape[1:]), generator, x0.device, x0.dtype)
         x_d = self._noised(x0[:half], d, noise_d)
         lands = clean[:half] if dsm_level == "clean" else d
-        eps_both = self.net(torch.cat([x_t, x_d]), torch.cat([t, d]), torch.cat([s, lands]), torch.cat([cond, cond[:half]]))
+        eps_both = self.net(torch.cat([x_t, x_d]), torch.cat([t, d]), torch.cat([s, lands]),
+                            torch.cat([cond, cond[:half]]))
         eps_ts, eps_d = eps_both[:rows], eps_both[rows:]
         pred, _ = self._land(x_t, eps_ts, t, s)
         frozen = {name: p.detach() for name, p in self.net.named_parameters()}
