@@ -8,7 +8,10 @@ For ``--windows`` windows of the ``mask/valid`` demos (seeded), each student's C
 noise ``z`` is compared with the teacher's DDIM-16 chunk from the same ``z`` (the trajectory the
 student was distilled to shortcut): the mean position distance over the chunk (cm) and the share
 of steps whose gripper command has the same sign. Each policy's chunk is also compared with the
-demonstrator's actions of the window (position, cm), the teacher's included. ``warm start`` is the
+demonstrator's actions of the window (position, cm), the teacher's included, and each is drawn
+from ``--spread-noises`` initial noises in all: the spread is the root of the position variance
+across them (summed over x, y, z; cm), at the chunk's first action and averaged over the chunk. A
+student that shortcuts its teacher spreads as little; one that passes on the noise spreads more. ``warm start`` is the
 untrained student (the teacher's single DDIM jump from level 90).
 """
 
@@ -30,9 +33,12 @@ def main() -> None:
     parser.add_argument("--windows", type=int, default=256)
     parser.add_argument("--steps", type=int, default=1, help="the students' jumps")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--spread-noises", type=int, default=4, help="initial noises per window for the spread")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--out", type=Path, default=None, help="folder for rows.jsonl (one row per policy) and config.json")
     args = parser.parse_args()
+    if args.spread_noises < 2:
+        parser.error(f"--spread-noises must be >= 2 (a spread needs two draws), got {args.spread_noises}")
     torch.set_num_threads(args.threads)
 
     from sahorizon.data.dataset import SequenceDataset
@@ -50,27 +56,36 @@ def main() -> None:
     batch = valid.batch(idx)
     demo = np.asarray(batch["action"], dtype=np.float64)  # (N, T_H, 7)
 
-    def sample(policy, **kw) -> np.ndarray:
-        return policy.predict_chunk(batch["obs"], torch.Generator().manual_seed(args.seed), **kw).double().numpy()
+    def sample(policy, seed: int = args.seed, **kw) -> np.ndarray:
+        return policy.predict_chunk(batch["obs"], torch.Generator().manual_seed(seed), **kw).double().numpy()
+
+    def spread(policy, first: np.ndarray, **kw) -> tuple[float, float]:
+        draws = np.stack([first] + [sample(policy, args.seed + 1 + i, **kw) for i in range(args.spread_noises - 1)])
+        std = np.sqrt(draws[..., :3].var(axis=0).sum(axis=-1)) * 100  # (N, T_H) cm
+        return float(std[:, 0].mean()), float(std.mean())
 
     reference = sample(teacher)  # DDIM-16 from the same first draw of noise as the students
     print(f"{task}: {args.windows} held-out windows of {args.data}, seed {args.seed}; students at {args.steps} jump(s)")
-    print("| policy | to DDIM-16, position (cm) | gripper sign agrees | to the demo, position (cm) |")
-    print("|---|---|---|---|")
+    print("| policy | to DDIM-16, position (cm) | gripper sign agrees | to the demo, position (cm) "
+          "| spread, first action / chunk (cm) |")
+    print("|---|---|---|---|---|")
 
     rows = []
 
-    def row(name: str, chunk: np.ndarray) -> None:
+    def row(name: str, policy, **kw) -> None:
+        chunk = reference if policy is teacher else sample(policy, **kw)
         to_teacher = float(np.linalg.norm(chunk[..., :3] - reference[..., :3], axis=-1).mean() * 100)
         grip = float((np.sign(chunk[..., 6]) == np.sign(reference[..., 6])).mean())
         to_demo = float(np.linalg.norm(chunk[..., :3] - demo[..., :3], axis=-1).mean() * 100)
-        rows.append({"policy": name, "to_teacher_cm": to_teacher, "gripper_agrees": grip, "to_demo_cm": to_demo})
-        print(f"| {name} | {to_teacher:.2f} | {grip:.1%} | {to_demo:.2f} |")
+        first, whole = spread(policy, chunk, **kw)
+        rows.append({"policy": name, "to_teacher_cm": to_teacher, "gripper_agrees": grip, "to_demo_cm": to_demo,
+                     "spread_first_cm": first, "spread_chunk_cm": whole})
+        print(f"| {name} | {to_teacher:.2f} | {grip:.1%} | {to_demo:.2f} | {first:.2f} / {whole:.2f} |")
 
-    row(f"teacher DDIM-16 ({args.teacher})", reference)
-    row("warm start", sample(ConsistencyPolicy.from_teacher(teacher), num_inference_steps=args.steps))
+    row(f"teacher DDIM-16 ({args.teacher})", teacher)
+    row("warm start", ConsistencyPolicy.from_teacher(teacher), num_inference_steps=args.steps)
     for path in args.students:
-        row(str(path), sample(load_policy(path), num_inference_steps=args.steps))
+        row(str(path), load_policy(path), num_inference_steps=args.steps)
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
         (args.out / "rows.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))

@@ -10,7 +10,7 @@ import torch
 from diffusers import DDIMScheduler
 
 from sahorizon.policies import ConsistencyPolicy, ConsistencyPolicyConfig, UNetConfig
-from sahorizon.policies.consistency import CLEAN
+from sahorizon.policies.consistency import CLEAN, SIGMA_DATA
 
 from .conftest import gen, random_batch, random_obs, tiny_config, tiny_consistency, tiny_diffusion
 
@@ -40,6 +40,12 @@ def test_config_round_trip_chain_and_sampler_checks():
         ConsistencyPolicyConfig(tiny_config(prediction_type="sample"))
     with pytest.raises(TypeError, match="distilled from a diffusion policy"):
         ConsistencyPolicy.from_teacher(tiny_consistency())
+    edm = ConsistencyPolicyConfig(tiny_config(), output="edm")
+    assert ConsistencyPolicyConfig.from_dict(edm.to_dict()) == edm
+    old = {k: v for k, v in config.to_dict().items() if k != "output"}  # a checkpoint from before the option
+    assert ConsistencyPolicyConfig.from_dict(old).output == "epsilon"
+    with pytest.raises(ValueError, match="output must be one of epsilon, edm"):
+        ConsistencyPolicyConfig(tiny_config(), output="sample")
 
 
 def test_the_jump_is_diffusers_ddim_step_with_the_students_epsilon():
@@ -69,6 +75,43 @@ def test_a_jump_to_its_own_level_is_the_identity_and_to_clean_is_the_estimate():
     torch.testing.assert_close(same, x, rtol=1e-5, atol=1e-5)
     torch.testing.assert_close(to_clean, x0)
     torch.testing.assert_close(from_clean, x, rtol=1e-6, atol=1e-6)
+
+
+def test_edm_output_keeps_the_boundary_and_does_not_amplify_the_networks_error_at_the_top():
+    """With ``output="edm"`` a jump to its own level is still the identity, from clean it is x, and at
+    the top level a change δ of the network's output moves the clean estimate by c_out δ ≈ σ_d δ,
+    where the ε output moves it by √(1 − ᾱ) / √ᾱ · δ (7 at level 90)."""
+    eps_student = _perturbed(tiny_consistency())
+    edm = ConsistencyPolicy(ConsistencyPolicyConfig(eps_student.config.teacher, output="edm"), eps_student.normalizer)
+    edm.load_state_dict(eps_student.state_dict())
+    x = torch.randn(3, 8, edm.config.action_dim, generator=gen(3))
+    cond = torch.randn(3, edm.config.teacher.global_cond_dim, generator=gen(4))
+    t = torch.tensor([90, 40, 0])
+    clean = torch.full_like(t, CLEAN)
+    with torch.no_grad():
+        same, _ = edm.jump(x, t, t, cond)
+        from_clean, x0 = edm.jump(x, clean, clean, cond)
+        out = edm.net(x, t, clean, cond)
+    torch.testing.assert_close(same, x, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(from_clean, x) and torch.testing.assert_close(x0, x)
+    top = torch.tensor([90])
+    delta = 1e-2 * torch.randn(1, 8, edm.config.action_dim, generator=gen(5))
+    gains = []
+    for policy in (edm, eps_student):
+        _, base = policy._read(x[:1], out[:1], top)
+        _, moved = policy._read(x[:1], out[:1] + delta, top)
+        gains.append(float((moved - base).norm() / delta.norm()))
+    a = float(edm._alpha_bar[91])
+    assert gains[0] == pytest.approx(SIGMA_DATA * ((1 - a) / a) ** 0.5 / ((1 - a) / a + SIGMA_DATA ** 2) ** 0.5, rel=1e-4)
+    assert gains[0] < 0.51 and gains[1] == pytest.approx(((1 - a) / a) ** 0.5, rel=1e-4) and gains[1] > 7
+    # the DSM term's target is the output whose clean estimate is the demonstration
+    x0_true = torch.rand(3, 8, edm.config.action_dim, generator=gen(6)) * 2 - 1
+    noise = torch.randn(3, 8, edm.config.action_dim, generator=gen(7))
+    x_t = edm._noised(x0_true, t, noise)
+    for policy in (edm, eps_student):
+        eps, got = policy._read(x_t, policy._output_target(x_t, x0_true, noise, t), t)
+        torch.testing.assert_close(got, x0_true, rtol=1e-4, atol=1e-4)
+        torch.testing.assert_close(eps, noise, rtol=1e-3, atol=1e-3)
 
 
 def test_the_warm_start_is_the_teachers_single_jump():
@@ -104,6 +147,10 @@ def test_the_loss_is_seeded_reaches_only_the_student_and_falls_on_a_fixed_batch(
     assert cm["dsm"] == terms["dsm"] and cm["ctm"] != terms["ctm"]
     with pytest.raises(ValueError, match="target must be one of ctm, cm"):
         student.distillation_loss(batch, teacher, gen(7), target="ddim")
+    edm = ConsistencyPolicy(ConsistencyPolicyConfig(teacher.config, output="edm"), teacher.normalizer)
+    edm.load_state_dict(student.state_dict())
+    edm_terms = edm.train().distillation_loss(batch, teacher, gen(7))[1]
+    assert all(np.isfinite(v) for v in edm_terms.values()) and edm_terms != terms
     same = student.distillation_loss(batch, teacher, gen(7), dsm_level="same")[1]
     assert same["ctm"] == terms["ctm"] and same["dsm"] != terms["dsm"]
     with pytest.raises(ValueError, match="need skip >= 1"):

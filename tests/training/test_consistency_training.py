@@ -91,3 +91,21 @@ def test_init_continues_from_an_earlier_student_and_refuses_other_kinds(lift_dem
     with pytest.raises(ValueError, match="--init takes a consistency student"):
         distill_consistency(DistillConfig(teacher, str(lift_demos), str(tmp_path / "c"), **(TINY | {"init": teacher})))
 
+
+
+def test_an_edm_student_is_distilled_saved_and_continued_only_as_edm(lift_demos, tiny_sa_run, tmp_path):
+    teacher = str(_teacher(tiny_sa_run))
+    r = CliRunner().invoke(app, ["train", "consistency", "--teacher", teacher, "--data", str(lift_demos), "--out",
+                                 str(tmp_path / "edm"), "--steps", "3", "--batch-size", "8", "--warmup-steps", "1",
+                                 "--output", "edm", "--threads", "1"])
+    assert r.exit_code == 0, r.output
+    student = load_policy(tmp_path / "edm" / "final")
+    assert isinstance(student, ConsistencyPolicy) and student.config.output == "edm"
+    obs = {k: torch.zeros(1, 2, d) for k, d in dict(student.spec.obs_dims).items()}
+    assert torch.isfinite(student.predict_chunk(obs, torch.Generator().manual_seed(0))).all()
+    with pytest.raises(ValueError, match=r"final: a student with output 'edm', this run's is 'epsilon'"):
+        distill_consistency(DistillConfig(teacher, str(lift_demos), str(tmp_path / "c"),
+                                          **(TINY | {"init": str(tmp_path / "edm" / "final")})))
+    r = CliRunner().invoke(app, ["train", "consistency", "--teacher", teacher, "--data", str(lift_demos), "--out",
+                                 str(tmp_path / "bad"), "--output", "x0", "--threads", "1"])
+    assert r.exit_code == 2 and "output must be one of epsilon, edm" in r.output and "Traceback" not in r.output

@@ -107,6 +107,9 @@ def consistency(
     chain_steps: Annotated[int, typer.Option(help="N > 0: jumps start only from the levels an N-step sampling "
                                                    "starts from (3: 90/60/30, CP-1's top among them); 0: any "
                                                    "level, as CP.")] = 0,
+    output: Annotated[str, typer.Option(help="The student's output: epsilon (the teacher's ε; warm start = the "
+                                              "teacher's jump) or edm (CP's preconditioning: CP-1's clean chunk "
+                                              "does not multiply the network's error by 7).")] = "epsilon",
     init: Annotated[Path | None, typer.Option(help="Start from this consistency student of the same teacher "
                                                    "(e.g. a finished run's final/, with a fresh schedule) instead "
                                                    "of the teacher's warm start.")] = None,
@@ -130,7 +133,7 @@ def consistency(
         cfg = DistillConfig(teacher=str(teacher), data=str(data), out=str(out), seed=seed, steps=steps,
                             batch_size=batch_size, lr=lr, warmup_steps=warmup_steps, ode_steps=ode_steps, skip=skip,
                             target=target, dsm_weight=dsm_weight, dsm_level=dsm_level, chain_steps=chain_steps,
-                            init=None if init is None else str(init),
+                            output=output, init=None if init is None else str(init),
                             num_inference_steps=num_inference_steps, eval_every=eval_every,
                             eval_episodes=eval_episodes, eval_workers=eval_workers, exec_horizon=exec_horizon,
                             keep_best=keep_best, save_every=save_every, threads=threads)

@@ -44,6 +44,19 @@ optimiser step of a distillation from 99 sent the loss from 1e-4 to 1e3; at 90 t
 For the same reason CTM's distance in clean space is weighted by ``ᾱ_s``, the square of the factor
 by which the map from level ``s`` to clean scales a difference at ``s``.
 
+**The output** (``output``). ``"epsilon"`` reads the network as the teacher's ε, so the warm start
+is the teacher's own jump; but the clean estimate ``(x − √(1 − ᾱ_t) ε) / √ᾱ_t`` multiplies the
+network's error by ``1 / √ᾱ_t``, 7 at the top level 90, and to land there the network must copy
+the input noise to within a seventh of the wanted precision. Distilled that way, CP-1's chunks
+spread across initial noises 6× (Lift) to 24× (Can, first action) as much as the teacher's.
+``"edm"`` is CP's (EDM's) preconditioning, in ``x̃``: ``x̂_0 = c_skip x̃ + c_out F`` with ``c_skip
+= σ_d² / (σ² + σ_d²)``, ``c_out = σ σ_d / √(σ² + σ_d²)``, ``σ_d`` = 0.5 (the network's input stays
+``x_t``, already of unit scale in VP). At the top level ``x̂_0 ≈ 0.5 F``; at clean ``x̂_0 = x``, so
+the boundary condition holds for any network. The jump's noise is the one ``x̂_0`` implies,
+``(x_t − √ᾱ_t x̂_0) / √(1 − ᾱ_t)``. Its warm start copies the teacher's weights too, which now
+read differently: the untrained student is not the teacher's jump. Its DSM term is EDM's (unit
+weight on ``F``: ``F`` against ``(x_0 − c_skip x̃) / c_out``).
+
 **Sampling** (``sampler="cp"``, ``num_inference_steps`` n): the steps start at levels
 ``round(top · (n − i) / n)``, ``i = 0..n−1`` (1 step: 90; 3 steps: 90, 60, 30), the first from
 ``x ~ N(0, I)``, each later one from the previous clean estimate noised afresh to its level (CP's
@@ -73,6 +86,8 @@ from sahorizon.policies.diffusion import DiffusionPolicy, DiffusionPolicyConfig
 from sahorizon.policies.unet import ConditionalUnet1D, UNetConfig
 
 SAMPLERS: tuple[str, ...] = ("cp",)
+OUTPUTS: tuple[str, ...] = ("epsilon", "edm")  # what the network's output is read as (module docstring)
+SIGMA_DATA = 0.5  # EDM's (and CP's) σ_data, in the normaliser's [-1, 1] action space
 TARGETS: tuple[str, ...] = ("ctm", "cm")  # where the distilled jumps land: any lower level (CP's) or clean
 DSM_LEVELS: tuple[str, ...] = ("clean", "same")  # where the denoising term's jumps land
 CLEAN = -1  # the level of a clean chunk (ᾱ = 1), below the teacher's timesteps 0..K-1
@@ -86,6 +101,7 @@ class ConsistencyPolicyConfig:
     teacher: DiffusionPolicyConfig
     num_inference_steps: int = 1
     top_level: int | None = None  # None: DDIM-16's first timestep (90 for K = 100)
+    output: str = "epsilon"  # the network's output read as ε (the teacher's) or "edm" (CP's preconditioning)
 
     def __post_init__(self) -> None:
         if not isinstance(self.teacher, DiffusionPolicyConfig):
@@ -98,6 +114,7 @@ class ConsistencyPolicyConfig:
         if self.top_level is not None and (isinstance(self.top_level, bool) or not isinstance(self.top_level, int)
                                            or not 0 <= self.top_level < k):
             raise ValueError(f"ConsistencyPolicyConfig.top_level must be an int in [0, {k - 1}], got {self.top_level!r}")
+        check_choice("output", self.output, OUTPUTS)
         self.resolve_sampler(None, self.num_inference_steps)
 
     @property
@@ -158,7 +175,7 @@ class ConsistencyPolicyConfig:
 
     def to_dict(self) -> dict[str, Any]:
         return {"teacher": self.teacher.to_dict(), "num_inference_steps": self.num_inference_steps,
-                "top_level": self.top_level}
+                "top_level": self.top_level, "output": self.output}
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> ConsistencyPolicyConfig:
@@ -198,11 +215,13 @@ class ConsistencyPolicy(ChunkModule):
         self.register_buffer("_alpha_bar", torch.cat([torch.ones(1), alphas.float()]), persistent=False)
 
     @classmethod
-    def from_teacher(cls, teacher: DiffusionPolicy, num_inference_steps: int = 1) -> ConsistencyPolicy:
-        """A student equal to the teacher's single-jump DDIM: its weights, zeros on the ``s`` embedding."""
+    def from_teacher(cls, teacher: DiffusionPolicy, num_inference_steps: int = 1,
+                     output: str = "epsilon") -> ConsistencyPolicy:
+        """The teacher's weights, zeros on the ``s`` embedding: with ``output="epsilon"`` a student
+        equal to the teacher's single-jump DDIM (with ``"edm"`` the same weights read as ``F``)."""
         if not isinstance(teacher, DiffusionPolicy):
             raise TypeError(f"a consistency student is distilled from a diffusion policy, got {type(teacher).__name__}")
-        student = cls(ConsistencyPolicyConfig(teacher.config, num_inference_steps), teacher.normalizer)
+        student = cls(ConsistencyPolicyConfig(teacher.config, num_inference_steps, output=output), teacher.normalizer)
         mine = student.net.unet.state_dict()
         copied = {}
         for key, value in teacher.net.state_dict().items():
@@ -225,22 +244,54 @@ class ConsistencyPolicy(ChunkModule):
              params: Mapping[str, torch.Tensor] | None = None, clip: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
         """``G(x_t, t, s)`` and its clean estimate ``x̂_0``, both ``(B, T_H, A)``; ``t``, ``s`` ``(B,)`` levels.
         ``params``: weights to use instead of the module's (the stop-gradient copy); ``clip``: clip ``x̂_0``."""
-        eps = self.net(x, t, s, cond) if params is None else functional_call(self.net, dict(params), (x, t, s, cond))
-        return self._land(x, eps, t, s, clip)
+        out = self.net(x, t, s, cond) if params is None else functional_call(self.net, dict(params), (x, t, s, cond))
+        return self._land(x, *self._read(x, out, t), s, clip)
 
     def _noised(self, x0: torch.Tensor, level: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
         """``x0`` brought to ``level`` (the forward process): ``√ᾱ x0 + √(1 − ᾱ) noise``."""
         a = self._alpha(level, x0)
         return a.sqrt() * x0 + (1 - a).sqrt() * noise
 
-    def _land(self, x: torch.Tensor, eps: torch.Tensor, t: torch.Tensor, s: torch.Tensor,
+    def _preconditioning(self, t: torch.Tensor, like: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """EDM's ``(c_skip, c_out)`` at levels ``t``, each ``(B, 1, 1)``, for ``σ = √((1 − ᾱ) / ᾱ)``."""
+        a = self._alpha(t, like)
+        var = (1 - a) / a  # σ²
+        return SIGMA_DATA ** 2 / (var + SIGMA_DATA ** 2), var.sqrt() * SIGMA_DATA / (var + SIGMA_DATA ** 2).sqrt()
+
+    def _read(self, x: torch.Tensor, out: torch.Tensor, t: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The network's output at ``x_t`` as ``(ε̂, x̂_0)`` under the config's ``output``."""
+        if self.config.output == "epsilon":
+            return out, self._clean(x, out, t)
+        a = self._alpha(t, x)
+        c_skip, c_out = self._preconditioning(t, x)
+        x0 = c_skip * x / a.sqrt() + c_out * out
+        noisy = (1 - a) > 0  # at clean (ᾱ = 1) x̂_0 = x and the noise is moot: 0
+        eps = torch.where(noisy, (x - a.sqrt() * x0) / (1 - a).clamp(min=1e-12).sqrt(), torch.zeros_like(x))
+        return eps, x0
+
+    def _output_target(self, x_t: torch.Tensor, x0: torch.Tensor, noise: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+        """What the network should output at ``x_t = noised(x0, t, noise)`` (the DSM term's target)."""
+        if self.config.output == "epsilon":
+            return noise
+        c_skip, c_out = self._preconditioning(t, x0)
+        return (x0 - c_skip * x_t / self._alpha(t, x0).sqrt()) / c_out
+
+    def _land(self, x: torch.Tensor, eps: torch.Tensor, x0: torch.Tensor, s: torch.Tensor,
               clip: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
-        """The DDIM jump ``t -> s`` with noise estimate ``eps``: ``(x_s, x̂_0)``."""
-        a_t, a_s = self._alpha(t, x), self._alpha(s, x)
-        x0 = (x - (1 - a_t).sqrt() * eps) / a_t.sqrt()
+        """The DDIM jump to ``s`` with noise estimate ``eps`` and clean estimate ``x0``: ``(x_s, x̂_0)``."""
         if clip:
             x0 = x0.clamp(-1.0, 1.0)
+        a_s = self._alpha(s, x)
         return a_s.sqrt() * x0 + (1 - a_s).sqrt() * eps, x0
+
+    def _clean(self, x: torch.Tensor, eps: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+        """The clean estimate that noise ``eps`` at level ``t`` implies: ``(x − √(1 − ᾱ_t) ε) / √ᾱ_t``."""
+        a = self._alpha(t, x)
+        return (x - (1 - a).sqrt() * eps) / a.sqrt()
+
+    def _ddim(self, x: torch.Tensor, eps: torch.Tensor, t: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
+        """The teacher's DDIM step ``t -> s`` (η = 0, unclipped) with its ε."""
+        return self._land(x, eps, self._clean(x, eps, t), s)[0]
 
     # ------------------------------------------------------------------ training
 
@@ -288,7 +339,7 @@ class ConsistencyPolicy(ChunkModule):
                 if not bool(live.any()):
                     break
                 at, nxt = level[live], (level - skip).clamp(min=CLEAN)
-                x_u[live], _ = self._land(x_u[live], teacher.net(x_u[live], at, cond[live]), at, nxt[live])
+                x_u[live] = self._ddim(x_u[live], teacher.net(x_u[live], at, cond[live]), at, nxt[live])
                 level = nxt
         # the student's jumps t -> s and, for DSM on the first half of the rows, d -> clean, in one pass
         half = (rows + 1) // 2
@@ -296,10 +347,10 @@ class ConsistencyPolicy(ChunkModule):
         noise_d = randn((half, *x0.shape[1:]), generator, x0.device, x0.dtype)
         x_d = self._noised(x0[:half], d, noise_d)
         lands = clean[:half] if dsm_level == "clean" else d
-        eps_both = self.net(torch.cat([x_t, x_d]), torch.cat([t, d]), torch.cat([s, lands]),
+        out_both = self.net(torch.cat([x_t, x_d]), torch.cat([t, d]), torch.cat([s, lands]),
                             torch.cat([cond, cond[:half]]))
-        eps_ts, eps_d = eps_both[:rows], eps_both[rows:]
-        pred, _ = self._land(x_t, eps_ts, t, s)
+        out_ts, out_d = out_both[:rows], out_both[rows:]
+        pred, _ = self._land(x_t, *self._read(x_t, out_ts, t), s)
         frozen = {name: p.detach() for name, p in self.net.named_parameters()}
         with torch.no_grad():
             aim, _ = self.jump(x_u, u, s, cond, frozen)
@@ -312,7 +363,7 @@ class ConsistencyPolicy(ChunkModule):
             ctm = (weight * (both[:rows] - both[rows:].detach()) ** 2).mean()
         else:
             ctm = F.mse_loss(pred, aim)
-        dsm = F.mse_loss(eps_d, noise_d)
+        dsm = F.mse_loss(out_d, self._output_target(x_d, x0[:half], noise_d, d))
         return ctm + dsm_weight * dsm, {"ctm": float(ctm.detach()), "dsm": float(dsm.detach())}
 
     # ------------------------------------------------------------------ inference

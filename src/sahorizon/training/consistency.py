@@ -22,7 +22,7 @@ from sahorizon.data.dataset import SequenceDataset
 from sahorizon.outputs import DISTILL_RUN
 from sahorizon.policies import ConsistencyPolicy, DiffusionPolicy, load_policy
 from sahorizon.policies.chunk_module import check_choice
-from sahorizon.policies.consistency import DSM_LEVELS, TARGETS
+from sahorizon.policies.consistency import DSM_LEVELS, OUTPUTS, TARGETS
 from sahorizon.progress import Progress
 from sahorizon.tasks import get_task
 from sahorizon.training.loop import TrainLoop
@@ -47,6 +47,7 @@ class DistillConfig:
     dsm_weight: float = 1.0  # CP's weight of the denoising term
     dsm_level: str = "clean"  # the denoising term's jumps: to clean (CP's code) or "same" level (CTM's g(x_t, t, t))
     chain_steps: int = 0  # n > 0: jumps start only from an n-step sampling's levels (0: any level, CP's)
+    output: str = "epsilon"  # the student's output: the teacher's ε (its warm start) or "edm" (CP's preconditioning)
     init: str | None = None  # a student of the same teacher to start from (None: the teacher's warm start)
     num_inference_steps: int = 1  # the checkpoint's default jumps, used by the selection rollouts
     eval_every: int = 0
@@ -71,6 +72,7 @@ class DistillConfig:
             raise ValueError("eval_every, warmup_steps, seed and chain_steps must be non-negative")
         check_choice("target", self.target, TARGETS)
         check_choice("dsm_level", self.dsm_level, DSM_LEVELS)
+        check_choice("output", self.output, OUTPUTS)
         if self.lr <= 0 or self.dsm_weight < 0:
             raise ValueError(f"need lr > 0 and dsm_weight >= 0, got {self.lr} and {self.dsm_weight}")
 
@@ -107,14 +109,17 @@ def load_teacher(path: str | Path) -> DiffusionPolicy:
 
 
 def load_student(path: str | Path, teacher: DiffusionPolicy, teacher_path: str | Path,
-                 num_inference_steps: int) -> ConsistencyPolicy:
+                 num_inference_steps: int, output: str = "epsilon") -> ConsistencyPolicy:
     """A consistency checkpoint of ``teacher`` to continue from (float32, trainable), or a one-line
-    error naming it: another kind of policy, or a student of other teacher settings."""
+    error naming it: another kind of policy, a student of other teacher settings or of another output."""
     student = load_policy(path)
     if not isinstance(student, ConsistencyPolicy):
         raise ValueError(f"{path}: a {type(student).name!r} policy checkpoint; --init takes a consistency student")
     if student.config.teacher != teacher.config:
         raise ValueError(f"{path}: a student of another teacher than {teacher_path} (its settings differ)")
+    if student.config.output != output:
+        raise ValueError(f"{path}: a student with output {student.config.output!r}, this run's is {output!r} "
+                         f"(--output must match the student it starts from)")
     fresh = ConsistencyPolicy(replace(student.config, num_inference_steps=num_inference_steps), student.normalizer)
     fresh.load_state_dict(student.state_dict())
     return fresh.float().train()
@@ -145,8 +150,8 @@ def distill_consistency(cfg: DistillConfig, resume: bool = False, progress: Prog
     dataset = SequenceDataset(cfg.data, task=task, obs_keys=t.obs_keys, obs_horizon=t.obs_horizon,
                               pred_horizon=t.pred_horizon, split="train", rot6d=t.rot6d)
     check_layout(teacher, cfg.teacher, dataset, cfg.data)
-    student = ConsistencyPolicy.from_teacher(teacher, cfg.num_inference_steps) if cfg.init is None else \
-        load_student(cfg.init, teacher, cfg.teacher, cfg.num_inference_steps)
+    student = ConsistencyPolicy.from_teacher(teacher, cfg.num_inference_steps, cfg.output) if cfg.init is None \
+        else load_student(cfg.init, teacher, cfg.teacher, cfg.num_inference_steps, cfg.output)
     gen = torch.Generator().manual_seed(cfg.seed)
 
     def loss(step: int, generator: torch.Generator) -> torch.Tensor:
