@@ -99,3 +99,29 @@ def test_a_rule_that_needs_the_trace_gets_it_and_the_chunk_is_unchanged(policy):
     # the last clean-action estimate of DDIM (ᾱ = 1 at the end) is the chunk itself
     history = {key: v[None] for key, v in traced.obs_history().items()}
     assert np.all(np.isfinite(seen[1].denoised)) and history
+
+
+def test_a_rule_with_trace_samples_reads_an_ensemble_that_holds_the_executed_chunk(policy):
+    """``trace_samples`` n: n chunks of the same observation in one batch; the first is executed and
+    the rule sees all n as the trace (not the sampler's own steps)."""
+    seen = []
+
+    class ReadsEnsemble:
+        needs_trace = True
+        trace_samples = 3
+
+        def decide(self, chunk, history, trace=None):
+            seen.append((chunk, trace))
+            return HorizonDecision(4)
+
+    ex = ChunkExecutor(policy, ReadsEnsemble(), torch.Generator().manual_seed(3))
+    for t in range(8):
+        ex.act(_obs(t))
+    assert len(seen) == 2
+    for chunk, trace in seen:
+        assert trace.denoised.shape == (3, 1, T_H, 7) and trace.info == {"ensemble": 3, "executed": 0}
+        np.testing.assert_array_equal(trace.denoised[0, 0], chunk)
+        assert not np.allclose(trace.denoised[0], trace.denoised[1])  # other initial noises
+    batch = {key: np.repeat(v[None], 3, axis=0) for key, v in ex.obs_history().items()}
+    again = policy.predict_chunk(batch, generator=torch.Generator().manual_seed(3)).numpy()
+    assert again.shape == (3, T_H, 7)

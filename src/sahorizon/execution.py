@@ -90,15 +90,20 @@ class ChunkExecutor:
                                         gap.get("jump"), gap.get("gripper_flip")))
 
     def _draw(self, history: dict[str, np.ndarray]) -> tuple[np.ndarray, SamplingTrace | None]:
-        """One chunk ``(T_H, 7)`` (float64, env space) under the coherence mode, and its trace if the rule reads one."""
+        """One chunk ``(T_H, 7)`` (float64, env space) under the coherence mode, and its trace if the rule reads one.
+
+        A rule with ``trace_samples`` n > 1 reads an ensemble: n chunks sampled for the same
+        observation in one batch, the executed one among them, as a trace of n estimates
+        (``info["ensemble"]``) instead of the sampler's own; ``select`` then picks among them all."""
         mode = self.coherence.mode if self._remainder is not None and len(self._remainder) else "none"
-        count = self.coherence.samples if mode == "select" else 1
+        ensemble = int(getattr(self.rule, "trace_samples", 1))
+        count = max(self.coherence.samples if mode == "select" else 1, ensemble)
         batch = {k: np.repeat(v[None], count, axis=0) for k, v in history.items()}  # (N, To, D)
         kwargs: dict[str, Any] = {}
         if mode == "inpaint":
             tied = self._remainder[:self.coherence.steps]  # (P, 7)
-            kwargs = {"prefix": tied[None], "prefix_until": self.coherence.until}
-        needs_trace = bool(getattr(self.rule, "needs_trace", False))
+            kwargs = {"prefix": np.repeat(tied[None], count, axis=0), "prefix_until": self.coherence.until}
+        needs_trace = bool(getattr(self.rule, "needs_trace", False)) and ensemble <= 1
         out = self.policy.predict_chunk(batch, generator=self.generator, trace=needs_trace, **kwargs)
         trace = None
         if needs_trace:
@@ -107,6 +112,8 @@ class ChunkExecutor:
             out, trace = out.actions, out.trace
         chunks = out.detach().cpu().numpy().astype(np.float64) if isinstance(out, torch.Tensor) else np.asarray(out)
         pick = int(np.argmin(distance(chunks, self._remainder, self.coherence.steps))) if mode == "select" else 0
-        if trace is not None and count > 1:
+        if ensemble > 1:
+            trace = SamplingTrace(chunks[:, None], {"ensemble": count, "executed": pick})  # (N, 1, T_H, 7)
+        elif trace is not None and count > 1:
             trace = SamplingTrace(np.asarray(trace.denoised)[:, pick:pick + 1], trace.info)
         return chunks[pick], trace  # (T_H, 7)

@@ -28,7 +28,7 @@ def examples(forecaster_dir) -> dict[str, list[RuleSpec]]:
         "fixed": [FixedSpec(1), FixedSpec(3), FixedSpec(T_H)],
         "sa": [SASpec(f, 0.0), SASpec(f, 3.0), SASpec(f, 1e9), SASpec(f, 2.0, gamma=1.0, t_min=2)],
         "random": [RandomSpec((1, 2, 8)), RandomSpec((T_H,))],
-        "dvac": [DVACSpec(0.0), DVACSpec(0.5, window=3), DVACSpec(1e9, t_min=2)],
+        "dvac": [DVACSpec(0.0), DVACSpec(0.5, window=3), DVACSpec(1e9, t_min=2), DVACSpec(1e-3, samples=3)],
         "oracle": [OracleSpec(2.0), OracleSpec(0.0, radius=0.5), OracleSpec(3.0, far=6.0, radius=10.0, open_only=False),
                    OracleSpec(2.0, radius=3.0, lookahead=False)],
         "near_far": [NearFarSpec(2.0, 6.0), NearFarSpec(1, float(T_H), radius=10.0),
@@ -50,7 +50,14 @@ def test_rule_conformance(forecaster_dir):
     rng = np.random.default_rng(0)
     chunk = rng.normal(size=(T_H, 7))
     history = {k: rng.normal(size=(2, d)) for k, d in DIMS.items()}
-    trace = SamplingTrace(rng.normal(size=(3, 1, T_H, 7)))
+    sampler_trace = SamplingTrace(rng.normal(size=(3, 1, T_H, 7)))
+
+    def trace_for(rule) -> SamplingTrace | None:  # what the executor hands it (execution.ChunkExecutor._draw)
+        n = int(getattr(rule, "trace_samples", 1))
+        if n > 1:
+            return SamplingTrace(rng.normal(size=(n, 1, T_H, 7)), {"ensemble": n, "executed": 0})
+        return sampler_trace if rule.needs_trace else None
+
     for spec in _all(forecaster_dir):
         assert RULES[spec.name] is type(spec) and get_rule(spec.name) is type(spec)
         assert spec.calibration in ("none", "threshold", "matched")
@@ -59,15 +66,16 @@ def test_rule_conformance(forecaster_dir):
         assert rule_from_dict(json.loads(json.dumps(spec.to_dict()))) == spec
         for seed in (0, 7):
             rule = spec.build(seed)
-            first = rule.decide(chunk, history, trace if rule.needs_trace else None)
-            second = rule.decide(chunk, history, trace if rule.needs_trace else None)
+            trace = trace_for(rule)
+            first = rule.decide(chunk, history, trace)
+            second = rule.decide(chunk, history, trace)
             assert isinstance(first, HorizonDecision), spec
             assert 1 <= first.exec_horizon <= T_H, spec
             assert first == second, spec
             json.dumps(dict(first.info))
         if spec.calibration == "threshold":
             low, high = spec.with_threshold(0.0).build(), spec.with_threshold(1e12).build()
-            given = trace if low.needs_trace else None
+            given = trace_for(low)
             assert low.decide(chunk, history, given).exec_horizon <= high.decide(chunk, history, given).exec_horizon
             assert low.decide(chunk, history, given).exec_horizon >= spec.min_exec_horizon
             assert spec.with_threshold(5.0).threshold == 5.0

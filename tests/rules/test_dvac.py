@@ -58,7 +58,35 @@ def test_a_one_step_consistency_trace_is_refused_and_three_steps_serve():
                                       num_inference_steps=steps)
         chunk = traced.actions[0].numpy()
         if steps == 1:  # a single estimate has no variance: every threshold would run the whole chunk
-            with pytest.raises(ValueError, match="holds 1 .*--num-inference-steps 3"):
+            with pytest.raises(ValueError, match=r"holds 1 .*samples: 4.*--num-inference-steps 3"):
                 rule.decide(chunk, {}, traced.trace)
         else:
             assert rule.decide(chunk, {}, traced.trace).exec_horizon == len(chunk)
+
+
+def test_with_samples_a_one_step_policy_is_read_through_an_ensemble_in_closed_loop():
+    """CP-1 leaves one estimate; with ``samples`` the executor hands the rule n chunks of the same
+    observation and the variance is theirs. A mismatched trace is refused."""
+    from sahorizon.execution import ChunkExecutor
+    from tests.policies.conftest import random_obs, tiny_consistency
+
+    policy = tiny_consistency()
+    spec = DVACSpec(1e-6, samples=4)
+    assert DVACSpec.for_cell(16, {"samples": 4}) == DVACSpec(0.0, samples=4)
+    assert DVACSpec.from_fields({k: v for k, v in spec.to_dict().items() if k != "name"}) == spec
+    assert spec.with_threshold(2.0).samples == 4 and spec.build().trace_samples == 4
+    with pytest.raises(ValueError, match="samples >= 1"):
+        DVACSpec(samples=0)
+    obs = {k: np.asarray(v)[0, -1] for k, v in random_obs(policy.config.spec, batch=1).items()}
+    decisions = {}
+    for threshold in (0.0, 1e9):
+        ex = ChunkExecutor(policy, DVACSpec(threshold, samples=4).build(), torch.Generator().manual_seed(0))
+        ex.act(obs)
+        decisions[threshold] = ex.records[0]
+    assert decisions[1e9].exec_horizon == policy.config.pred_horizon and decisions[0.0].exec_horizon == 1
+    variance = np.asarray(decisions[0.0].info["variance"])
+    assert variance.shape == (policy.config.pred_horizon,) and np.all(variance > 0)
+    one = policy.predict_chunk({k: np.repeat(v[None, None], 2, axis=1) for k, v in obs.items()},
+                               generator=torch.Generator().manual_seed(0), trace=True)
+    with pytest.raises(ValueError, match="samples=4 reads an ensemble trace of as many chunks"):
+        spec.build().decide(one.actions[0].numpy(), {}, one.trace)
