@@ -42,6 +42,9 @@ def test_benchmark_cli_errors_name_the_file(tmp_path):
                       "headline: {episodes: 100, disturbances: [moving]}\n")
     r = runner.invoke(app, ["benchmark", "--config", str(headed), "--disturbance", "none"])
     assert r.exit_code == 2 and "headline" not in r.output and "nowhere" in r.output
+    r = runner.invoke(app, ["benchmark", "--config", str(bad), "--rule", "sa"])
+    assert r.exit_code == 2 and "bad.yaml: rules ['sa'] are not in the config (fixed)" in r.output
+    assert "Traceback" not in r.output
 
 
 def test_calibrate_stops_at_an_unreachable_target_and_exits_non_zero(tiny_sa_run, tmp_path):

@@ -113,6 +113,25 @@ def test_only_restricts_tasks_checkpoints_and_disturbances():
         cfg.only(tasks=["lift"], checkpoints=["c0"])
 
 
+def test_only_restricts_rules_with_their_options_and_pareto_cells():
+    cfg = BenchmarkConfig.from_dict({"out": "x", "rules": ["fixed", "dvac", "oracle", "sa", "random"],
+                                     "rule_options": {"dvac": {"samples": 4}, "oracle": {"far": 24}},
+                                     "pareto": {"exec_horizons": [4, 8]},
+                                     "tasks": {"lift": {"checkpoints": ["l0"], "forecaster": "f"}}})
+    fixed = cfg.only(rules=["fixed"])
+    assert fixed.rules == ("fixed",) and fixed.rule_options == {}
+    assert sorted((c.rule, c.horizon) for c in cells(fixed)) == [("fixed", 4), ("fixed", 8), ("fixed", 16)]
+    dvac = cfg.only(rules=["dvac", "oracle"])
+    assert dvac.rule_options == {"dvac": {"samples": 4}, "oracle": {"far": 24}} and dvac.pareto_exec_horizons == ()
+    assert sorted(c.rule for c in cells(dvac)) == ["dvac", "oracle"]
+    assert dvac.cell_rule("lift", "dvac", 16).samples == 4
+    assert [c.rule for c in cells(cfg.only(rules=["sa", "random"]))] == ["sa", "random"]
+    with pytest.raises(ValueError, match=r"rule 'random' copies the horizons of 'sa': name 'sa' too"):
+        cfg.only(rules=["random"])
+    with pytest.raises(ValueError, match=r"rules \['near_far'\] are not in the config"):
+        cfg.only(rules=["near_far"])
+
+
 def test_only_keeps_the_headline_of_the_disturbances_it_keeps():
     cfg = BenchmarkConfig.from_dict({"out": "x", "rules": ["fixed"], "episodes": 10,
                                      "headline": {"episodes": 30, "disturbances": ["moving", "jumping"]},

@@ -94,6 +94,9 @@ def benchmark(
              "adds a training seed to a sweep without re-running the others.")] = None,
     disturbance: Annotated[list[str] | None, typer.Option(
         help="Run only these of the config's disturbances (repeatable), e.g. the disturbed cells first.")] = None,
+    rule: Annotated[list[str] | None, typer.Option(
+        help="Run only these of the config's rules (repeatable), e.g. the fixed horizons first; the pareto "
+             "cells go with fixed and sa, and a matched rule (random) needs the one it copies.")] = None,
 ) -> None:
     """Calibrate, run {task × disturbance × rule × checkpoint × episode}, write tables and plots (resumable)."""
     from dataclasses import replace
@@ -104,9 +107,9 @@ def benchmark(
         cfg = BenchmarkConfig.from_yaml(config)
         overrides = {k: v for k, v in (("episodes", episodes), ("workers", workers),
                                        ("out", str(out) if out else None)) if v is not None}
-        if task or checkpoint or disturbance:
+        if task or checkpoint or disturbance or rule:
             try:  # narrowed whole: the headline keeps only the disturbances that stay
-                cfg = cfg.only(task, checkpoint, disturbance)
+                cfg = cfg.only(task, checkpoint, disturbance, rule)
             except ValueError as err:
                 raise ValueError(f"{config}: {err}") from None
         cfg = replace(cfg, **overrides)

@@ -332,11 +332,30 @@ class BenchmarkConfig:
                           for name, e in self.tasks.items()}}
 
     def only(self, tasks: list[str] | None = None, checkpoints: list[str] | None = None,
-             disturbances: list[str] | None = None) -> BenchmarkConfig:
-        """The same sweep restricted to some of its tasks, checkpoints and/or disturbances (e.g. to add
-        a training seed without touching the others, or to run the disturbed cells first); every name
-        must be in the config. A checkpoint is named as the config resolved it or as a path from the
-        working directory."""
+             disturbances: list[str] | None = None, rules: list[str] | None = None) -> BenchmarkConfig:
+        """The same sweep restricted to some of its tasks, checkpoints, disturbances and/or rules (e.g.
+        to add a training seed without touching the others, or to run the disturbed cells or the fixed
+        horizons first); every name must be in the config. A checkpoint is named as the config
+        resolved it or as a path from the working directory. The ``pareto`` cells stay with ``fixed``
+        (other T_a) and ``sa`` (other T_avg); a matched rule needs the rule it copies."""
+        narrowed = self._only_rules(rules) if rules else self
+        return narrowed._only_cells(tasks, checkpoints, disturbances)
+
+    def _only_rules(self, rules: list[str]) -> BenchmarkConfig:
+        missing = [r for r in rules if r not in self.rules]
+        if missing:
+            raise ValueError(f"rules {missing} are not in the config ({', '.join(self.rules)})")
+        for rule in rules:
+            source = get_rule(rule).matched_to
+            if source and source not in rules:
+                raise ValueError(f"rule {rule!r} copies the horizons of {source!r}: name {source!r} too")
+        return replace(self, rules=tuple(r for r in self.rules if r in rules),
+                       rule_options={k: v for k, v in self.rule_options.items() if k in rules},
+                       pareto_exec_horizons=self.pareto_exec_horizons if "fixed" in rules else (),
+                       pareto_target_avg_horizons=self.pareto_target_avg_horizons if "sa" in rules else ())
+
+    def _only_cells(self, tasks: list[str] | None, checkpoints: list[str] | None,
+                    disturbances: list[str] | None) -> BenchmarkConfig:
         missing = [d for d in disturbances or () if d not in self.disturbances]
         if missing:
             raise ValueError(f"disturbances {missing} are not in the config ({', '.join(self.disturbances)})")
