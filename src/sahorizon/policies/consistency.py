@@ -47,8 +47,9 @@ by which the map from level ``s`` to clean scales a difference at ``s``.
 **The output** (``output``). ``"epsilon"`` reads the network as the teacher's ε, so the warm start
 is the teacher's own jump; but the clean estimate ``(x − √(1 − ᾱ_t) ε) / √ᾱ_t`` multiplies the
 network's error by ``1 / √ᾱ_t``, 7 at the top level 90, and to land there the network must copy
-the input noise to within a seventh of the wanted precision. Distilled that way, CP-1's chunks
-spread across initial noises 6× (Lift) to 24× (Can, first action) as much as the teacher's.
+the input noise to within a seventh of the wanted precision. Distilled that way, CP-1 passes the
+noise on: across initial noises its first action varies 2.5× as much as the teacher's on Lift
+(standard deviation, ``benchmarks/consistency_fidelity.py``), and that costs success.
 ``"edm"`` is CP's (EDM's) preconditioning, in ``x̃``: ``x̂_0 = c_skip x̃ + c_out F`` with ``c_skip
 = σ_d² / (σ² + σ_d²)``, ``c_out = σ σ_d / √(σ² + σ_d²)``, ``σ_d`` = 0.5 (the network's input stays
 ``x_t``, already of unit scale in VP). At the top level ``x̂_0 ≈ 0.5 F``; at clean ``x̂_0 = x``, so
