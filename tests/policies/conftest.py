@@ -62,6 +62,9 @@ def tiny_consistency(num_inference_steps: int = 1, **overrides) -> ConsistencyPo
 
 # One tiny instance per registered policy; the conformance suite checks this covers POLICIES.
 TINY_POLICIES: dict[str, Callable[[], torch.nn.Module]] = {"diffusion": tiny_diffusion, "consistency": tiny_consistency}
+# Settings of a registered policy that change how it samples, run through the same suite: "<name> (<what>)".
+TINY_VARIANTS: dict[str, Callable[[], torch.nn.Module]] = {
+    "consistency (edm output)": lambda: ConsistencyPolicy.from_teacher(tiny_diffusion(), output="edm").eval()}
 
 
 @pytest.fixture(autouse=True)

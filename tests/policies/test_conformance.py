@@ -8,17 +8,17 @@ import torch
 
 from sahorizon.policies import POLICIES, ChunkPolicy, PolicySpec, get_policy_class, load_policy, save_policy
 
-from .conftest import TINY_POLICIES, gen, random_obs
+from .conftest import TINY_POLICIES, TINY_VARIANTS, gen, random_obs
 
 
 def test_every_registered_policy_has_a_tiny_instance():
     assert set(TINY_POLICIES) == set(POLICIES), "add a tiny factory to tests/policies/conftest.py"
 
 
-@pytest.fixture(params=sorted(POLICIES))
+@pytest.fixture(params=sorted(POLICIES) + sorted(TINY_VARIANTS))
 def any_policy(request):
-    policy = TINY_POLICIES[request.param]()
-    assert type(policy) is get_policy_class(request.param)
+    policy = (TINY_POLICIES | TINY_VARIANTS)[request.param]()
+    assert type(policy) is get_policy_class(request.param.split(" (")[0])
     return policy
 
 
