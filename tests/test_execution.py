@@ -40,6 +40,8 @@ def test_executor_resamples_every_t_a_steps(policy, t_a):
         assert action.shape == (7,)
     assert [r.step for r in ex.records] == list(range(0, 10, t_a))
     assert all(r.exec_horizon == t_a and r.sample_seconds > 0 for r in ex.records)
+    # wall times are kept to 4 significant digits (rows stay small)
+    assert all(float(f"{r.sample_seconds:.4g}") == r.sample_seconds for r in ex.records)
 
 
 def test_executor_executes_the_chunk_in_order(policy):

@@ -37,6 +37,11 @@ class ChunkRecord:
     gripper_flip: bool | None = None  # open/closed command differs at the first step
 
 
+def _timed(seconds: float) -> float:
+    """A wall time kept to 4 significant digits: what a timer resolves here, and a row stays small."""
+    return float(f"{seconds:.4g}")
+
+
 class ChunkExecutor:
     """Turns a chunking policy and a horizon rule into one action per control step."""
 
@@ -86,8 +91,8 @@ class ChunkExecutor:
         self._queue.extend(chunk[:t_a])
         gap = disagreement(self._remainder, chunk)
         self._remainder = chunk[t_a:]
-        self.records.append(ChunkRecord(self.step, t_a, sampled - start, decided - sampled, dict(decision.info),
-                                        gap.get("jump"), gap.get("gripper_flip")))
+        self.records.append(ChunkRecord(self.step, t_a, _timed(sampled - start), _timed(decided - sampled),
+                                        dict(decision.info), gap.get("jump"), gap.get("gripper_flip")))
 
     def _draw(self, history: dict[str, np.ndarray]) -> tuple[np.ndarray, SamplingTrace | None]:
         """One chunk ``(T_H, 7)`` (float64, env space) under the coherence mode, and its trace if the rule reads one.

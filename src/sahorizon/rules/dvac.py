@@ -76,7 +76,7 @@ class DenoisingVarianceHorizon:
         if len(variance) != len(chunk):
             raise ValueError(f"the trace covers {len(variance)} steps, the chunk {len(chunk)}")
         return HorizonDecision(stable_prefix(variance, self.threshold, self.t_min),
-                               {"variance": [float(f"{v:.6g}") for v in variance]})
+                               {"variance": [float(f"{v:.4g}") for v in variance]})
 
 
 @dataclass(frozen=True)
