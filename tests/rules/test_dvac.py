@@ -88,5 +88,5 @@ def test_with_samples_a_one_step_policy_is_read_through_an_ensemble_in_closed_lo
     assert variance.shape == (policy.config.pred_horizon,) and np.all(variance > 0)
     one = policy.predict_chunk({k: np.repeat(v[None, None], 2, axis=1) for k, v in obs.items()},
                                generator=torch.Generator().manual_seed(0), trace=True)
-    with pytest.raises(ValueError, match="samples=4 reads an ensemble trace of as many chunks"):
+    with pytest.raises(ValueError, match="samples=4 reads an ensemble trace of at least as many chunks"):
         spec.build().decide(one.actions[0].numpy(), {}, one.trace)

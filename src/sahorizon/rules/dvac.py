@@ -69,10 +69,11 @@ class DenoisingVarianceHorizon:
                trace: SamplingTrace | None = None) -> HorizonDecision:
         if trace is None:
             raise ValueError("the dvac rule needs the sampling trace (predict_chunk(..., trace=True))")
-        if self.samples > 1 and trace.info.get("ensemble") != self.samples:
-            raise ValueError(f"the dvac rule with samples={self.samples} reads an ensemble trace of as many chunks, "
-                             f"got {trace.info.get('ensemble', 'a sampler trace')}")
-        variance = position_variance(trace, self.samples if self.samples > 1 else self.window)
+        ensemble = int(trace.info.get("ensemble", 0))  # select may draw more than asked: all are read
+        if self.samples > 1 and ensemble < self.samples:
+            raise ValueError(f"the dvac rule with samples={self.samples} reads an ensemble trace of at least as many "
+                             f"chunks, got {ensemble or 'a sampler trace'}")
+        variance = position_variance(trace, ensemble if self.samples > 1 else self.window)
         if len(variance) != len(chunk):
             raise ValueError(f"the trace covers {len(variance)} steps, the chunk {len(chunk)}")
         return HorizonDecision(stable_prefix(variance, self.threshold, self.t_min),
