@@ -253,9 +253,9 @@ class ConsistencyPolicy(ChunkModule):
         a = self._alpha(level, x0)
         return a.sqrt() * x0 + (1 - a).sqrt() * noise
 
-    def _preconditioning(self, t: torch.Tensor, like: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """EDM's ``(c_skip, c_out)`` at levels ``t``, each ``(B, 1, 1)``, for ``σ = √((1 − ᾱ) / ᾱ)``."""
-        a = self._alpha(t, like)
+    @staticmethod
+    def _preconditioning(a: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """EDM's ``(c_skip, c_out)`` for ``ᾱ`` ``(B, 1, 1)`` (``σ = √((1 − ᾱ) / ᾱ)``), each ``(B, 1, 1)``."""
         var = (1 - a) / a  # σ²
         return SIGMA_DATA ** 2 / (var + SIGMA_DATA ** 2), var.sqrt() * SIGMA_DATA / (var + SIGMA_DATA ** 2).sqrt()
 
@@ -264,7 +264,7 @@ class ConsistencyPolicy(ChunkModule):
         if self.config.output == "epsilon":
             return out, self._clean(x, out, t)
         a = self._alpha(t, x)
-        c_skip, c_out = self._preconditioning(t, x)
+        c_skip, c_out = self._preconditioning(a)
         x0 = c_skip * x / a.sqrt() + c_out * out
         noisy = (1 - a) > 0  # at clean (ᾱ = 1) x̂_0 = x and the noise is moot: 0
         eps = torch.where(noisy, (x - a.sqrt() * x0) / (1 - a).clamp(min=1e-12).sqrt(), torch.zeros_like(x))
@@ -274,8 +274,9 @@ class ConsistencyPolicy(ChunkModule):
         """What the network should output at ``x_t = noised(x0, t, noise)`` (the DSM term's target)."""
         if self.config.output == "epsilon":
             return noise
-        c_skip, c_out = self._preconditioning(t, x0)
-        return (x0 - c_skip * x_t / self._alpha(t, x0).sqrt()) / c_out
+        a = self._alpha(t, x0)
+        c_skip, c_out = self._preconditioning(a)
+        return (x0 - c_skip * x_t / a.sqrt()) / c_out
 
     def _land(self, x: torch.Tensor, eps: torch.Tensor, x0: torch.Tensor, s: torch.Tensor,
               clip: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
