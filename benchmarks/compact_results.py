@@ -1,28 +1,82 @@
 """Compress the plain row files of finished benchmark folders into gzip segments, so that
 ``results/`` stays small in git (the README's rule: under about 20 MB).
 
-    .venv/bin/python benchmarks/compact_results.py [results/<name> ...] [--min-mb 0.25]   # default: every folder
+    .venv/bin/python benchmarks/compact_results.py [results/<name> ...] [--min-mb 0.25] [--drop-info]   # default: every folder
 
 A benchmark's row files (``results.jsonl``, ``calibration_episodes.jsonl``) are rolled into the next
 ``<stem>.NNNN.jsonl.gz`` segment (:meth:`RowLog.roll`, atomic), which every reader already reads
 before the plain file, so the rows, their order and every report stay the same. Only folders with a
 benchmark ``config.yaml`` are touched (scripts' own rows are left as they are), and a folder whose
 rows another process is writing is skipped, not waited for.
+
+``--drop-info`` also empties the per-chunk ``info`` (SA forecasts, DVAC variances: most of a row's
+bytes) where no report reads it back, so the rows that stay in the tree are the outcomes, and the
+full rows stay in git history (the commit before the one that dropped them):
+
+- a calibration episode's, once its calibration is finished (only an unfinished calibration's next
+  try is proposed from the forecasts its tries logged; one without them bisects plainly);
+- a test episode's, except the one episode per task and disturbance whose SA forecast
+  ``plots/sa_episode_*.png`` draws (the SA cell's lowest seed).
+
+Every success, T_a, sampling count, jump and timing stays, so every table and figure reads the same.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 from sahorizon.evaluation.benchmark import CALIBRATION_EPISODES
-from sahorizon.evaluation.results import RowsBusyError, episode_log
+from sahorizon.evaluation.results import EpisodeRow, RowsBusyError, calibration_log, episode_log
+from sahorizon.rules import rule_from_dict
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def compact(folder: Path, min_bytes: int = 256_000) -> list[str]:
-    """Roll each plain row file of ``folder`` of at least ``min_bytes``; what was done, one line per file."""
+def _bare(row: EpisodeRow) -> EpisodeRow | None:
+    """The row without its chunks' ``info`` (None: it had none)."""
+    if not any(c.info for c in row.chunks):
+        return None
+    return replace(row, chunks=[replace(c, info={}) for c in row.chunks])
+
+
+def _calibrating(spec: dict[str, Any]) -> str:
+    """What an episode of a calibration and the calibration's row share: the spec, threshold aside."""
+    rule = rule_from_dict(spec["rule"])
+    if rule.calibration == "threshold":
+        rule = rule.with_threshold(1.0)
+    return json.dumps({**spec, "rule": rule.to_dict()}, sort_keys=True)
+
+
+def drop_info(folder: Path) -> list[str]:
+    """Empty the chunks' ``info`` no report reads (see the module's docstring); one line per file.
+    Only compressed segments are rewritten: call after rolling."""
+    finished = {_calibrating(r.spec) for r in calibration_log(folder).read() if r.spec}
+    tries = episode_log(folder, CALIBRATION_EPISODES)
+    dropped = tries.rewrite(lambda r: _bare(r) if _calibrating(r.spec) in finished else None)
+    done = [f"{folder.relative_to(ROOT)}: info dropped from {dropped} episodes of finished calibrations"]
+    tests = episode_log(folder)
+    first_sa: dict[tuple[str, str], int] = {}
+    for r in tests.read():
+        if r.cell is not None and r.cell.rule == "sa":
+            where = (r.cell.task, r.cell.disturbance)
+            first_sa[where] = min(first_sa.get(where, r.seed), r.seed)
+
+    def change(r: EpisodeRow) -> EpisodeRow | None:
+        if r.cell is not None and r.cell.rule == "sa" and first_sa.get((r.cell.task, r.cell.disturbance)) == r.seed:
+            return None  # the episode plots/sa_episode_*.png draws
+        return _bare(r)
+
+    done.append(f"{folder.relative_to(ROOT)}: info dropped from {tests.rewrite(change)} test episodes")
+    return done
+
+
+def compact(folder: Path, min_bytes: int = 256_000, info: bool = True) -> list[str]:
+    """Roll each plain row file of ``folder`` of at least ``min_bytes`` (and, without ``info``, drop
+    the info no report reads); what was done, one line per file."""
     if not (folder / "config.yaml").is_file():
         return []
     done = []
@@ -35,6 +89,8 @@ def compact(folder: Path, min_bytes: int = 256_000) -> list[str]:
                     segment = log.roll()
                     done.append(f"{log.path.relative_to(ROOT)}: {before / 1e6:.1f} MB -> {segment.name} "
                                 f"{segment.stat().st_size / 1e6:.1f} MB")
+            if not info:
+                done += drop_info(folder)
     except RowsBusyError:
         done.append(f"{folder.relative_to(ROOT)}: a benchmark is writing these rows, skipped")
     return done
@@ -44,10 +100,12 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("folders", nargs="*", type=Path, help="results folders (default: every results/* folder)")
     ap.add_argument("--min-mb", type=float, default=0.25, help="leave smaller plain files as they are (default 0.25)")
+    ap.add_argument("--drop-info", action="store_true",
+                    help="also empty the per-chunk info no report reads (the full rows stay in git history)")
     args = ap.parse_args()
     folders = args.folders or sorted(p for p in (ROOT / "results").iterdir() if p.is_dir())
     for folder in folders:
-        for line in compact(folder.resolve(), int(args.min_mb * 1e6)):
+        for line in compact(folder.resolve(), int(args.min_mb * 1e6), not args.drop_info):
             print(line)
 
 

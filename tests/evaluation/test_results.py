@@ -67,6 +67,28 @@ def test_a_large_file_rolls_into_gzip_segments_read_in_order(tmp_path):
     assert unique(log.read() + rows[:3]) == rows  # a roll killed midway repeats rows: counted once
 
 
+def test_rewrite_changes_segments_atomically_and_leaves_the_plain_file(tmp_path):
+    log = RowLog(tmp_path / "results.jsonl", EpisodeRow, roll_bytes=1500)
+    rows = [_row(s, CELL) for s in range(12)]
+    for r in rows:
+        log.append(r)
+    plain = log.path.read_text() if log.path.exists() else None
+    bare = [c if not c.info else ChunkRecord(c.step, c.exec_horizon, c.sample_seconds, c.rule_seconds)
+            for c in rows[0].chunks]
+    changed = log.rewrite(lambda r: EpisodeRow(**{**r.__dict__, "chunks": bare}) if r.seed % 2 == 0 else None)
+    back = log.read()
+    in_segments = len(back) - (len(plain.splitlines()) if plain else 0)
+    assert changed == len([r for r in back[:in_segments] if r.seed % 2 == 0]) > 0
+    assert [r.seed for r in back] == list(range(12))
+    for r, old in zip(back, rows):
+        edited = r.seed % 2 == 0 and back.index(r) < in_segments
+        assert r.chunks[0].info == ({} if edited else {"forecast": [1.0] * 4})
+        assert (r.success, r.num_samplings, r.mean_exec_horizon) == (old.success, old.num_samplings,
+                                                                      old.mean_exec_horizon)
+    assert (log.path.read_text() if log.path.exists() else None) == plain
+    assert not list(tmp_path.glob("*.tmp"))
+
+
 def test_calibration_rows_and_keys(tmp_path):
     log = calibration_log(tmp_path)
     cal = Calibration(12.5, 16.1, True, 16.0, [(1e12, 32.0), (12.5, 16.1)], [16, 15, 17], [300000])

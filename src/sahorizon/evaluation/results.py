@@ -25,7 +25,7 @@ import gzip
 import json
 import os
 import warnings
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
@@ -323,6 +323,33 @@ class RowLog:
         os.replace(tmp, target)
         self.path.unlink()
         return target
+
+    def rewrite(self, change: Callable[[Row], Row | None]) -> int:
+        """Rewrite every compressed segment through ``change`` (each segment atomically; a row it
+        returns None for is kept as it was); how many rows changed. The plain file, which a running
+        benchmark appends to, is left alone: roll it first to include it. Lines cut off by an
+        interrupt are dropped, as every reader skips them."""
+        changed = 0
+        for seg in self.segments():
+            lines, dirty = [], False
+            with gzip.open(seg, "rt") as fh:
+                for line in fh:
+                    try:
+                        row = self.kind.from_dict(json.loads(line))
+                    except json.JSONDecodeError:
+                        dirty = True
+                        continue
+                    new = change(row)
+                    if new is not None:
+                        changed, dirty, row = changed + 1, True, new
+                        line = json.dumps(row.to_dict(), default=json_default) + "\n"
+                    lines.append(line)
+            if dirty:
+                tmp = seg.with_name(seg.name + ".tmp")
+                with gzip.open(tmp, "wt", compresslevel=9) as dst:
+                    dst.writelines(lines)
+                os.replace(tmp, seg)
+        return changed
 
 
 def episode_log(directory: str | Path, name: str = "results.jsonl") -> RowLog:
