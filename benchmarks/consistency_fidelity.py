@@ -13,6 +13,12 @@ from ``--spread-noises`` initial noises in all: the spread is the root of the po
 across them (summed over x, y, z; cm), at the chunk's first action and averaged over the chunk. A
 student that shortcuts its teacher spreads as little; one that passes on the noise spreads more. ``warm start`` is the
 untrained student (the teacher's single DDIM jump from level 90).
+
+``--levels 90 60 30`` adds a table of each student's single jumps, level by level
+(:meth:`ConsistencyPolicy.level_probe`): from the held-out demonstrated chunk noised to the level
+(pure noise at the top), the student's jump to clean against the teacher's ODE from the same input,
+and each against the demonstration (cm). CP-3's jumps start at 90, 60 and 30, so this says which of
+them a chained sampling's error comes from.
 """
 
 from __future__ import annotations
@@ -34,6 +40,8 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=1, help="the students' jumps")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--spread-noises", type=int, default=4, help="initial noises per window for the spread")
+    parser.add_argument("--levels", type=int, nargs="*", default=[],
+                        help="levels for the per-level jump table (e.g. 90 60 30: CP-3's start levels)")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--out", type=Path, default=None, help="folder for rows.jsonl (one row per policy) and config.json")
     args = parser.parse_args()
@@ -86,6 +94,22 @@ def main() -> None:
     row("warm start", ConsistencyPolicy.from_teacher(teacher), num_inference_steps=args.steps)
     for path in args.students:
         row(str(path), load_policy(path), num_inference_steps=args.steps)
+    if args.levels:
+        print("\n| policy | level | jump to the teacher's ODE (cm) | jump to the demo (cm) | ODE to the demo (cm) |")
+        print("|---|---|---|---|---|")
+        trained = SequenceDataset(args.data, task=task, obs_keys=c.obs_keys, obs_horizon=c.obs_horizon,
+                                  pred_horizon=c.pred_horizon, split="valid", rot6d=c.rot6d).batch(idx)  # as trained
+        for path in args.students:
+            student = load_policy(path)
+            for level in args.levels:
+                jumped, solved = (a.double().numpy() for a in student.level_probe(
+                    trained, teacher, level, torch.Generator().manual_seed(args.seed)))
+                cm = {name: float(np.linalg.norm(a[..., :3] - b[..., :3], axis=-1).mean() * 100)
+                      for name, (a, b) in {"jump_to_ode_cm": (jumped, solved), "jump_to_demo_cm": (jumped, demo),
+                                           "ode_to_demo_cm": (solved, demo)}.items()}
+                rows.append({"policy": str(path), "level": level, **cm})
+                print(f"| {path} | {level} | {cm['jump_to_ode_cm']:.2f} | {cm['jump_to_demo_cm']:.2f} "
+                      f"| {cm['ode_to_demo_cm']:.2f} |")
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
         (args.out / "rows.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))

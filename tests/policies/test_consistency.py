@@ -125,6 +125,21 @@ def test_the_warm_start_is_the_teachers_single_jump():
             torch.testing.assert_close(student.net(x, t, s, cond), teacher.net(x, t, cond))
 
 
+def test_level_probe_compares_one_jump_with_the_teachers_whole_ode_from_the_same_input():
+    teacher = tiny_diffusion(clip_sample=False)
+    warm = ConsistencyPolicy.from_teacher(teacher)  # its jump is the teacher's single DDIM step to clean
+    batch = random_batch(teacher, batch=3)
+    jumped, solved = warm.level_probe(batch, teacher, 5, gen(3))  # below DDIM-16's spacing: one step either way
+    assert jumped.shape == solved.shape == (3, 8, 7)
+    torch.testing.assert_close(jumped, solved)
+    jumped, solved = warm.level_probe(batch, teacher, 90, gen(3))  # one jump against 16 steps from pure noise
+    assert not torch.allclose(jumped, solved)
+    again = warm.level_probe(batch, teacher, 90, gen(3))
+    torch.testing.assert_close(again[1], solved)  # seeded
+    with pytest.raises(ValueError, match=r"level must lie in \[0, 90\], got 91"):
+        warm.level_probe(batch, teacher, 91)
+
+
 def test_the_loss_is_seeded_reaches_only_the_student_and_falls_on_a_fixed_batch():
     # as the diffusion loss test: a wider UNet and two windows repeated 8 times
     teacher = tiny_diffusion(unet=UNetConfig(down_dims=(64, 64), kernel_size=3, step_embed_dim=32))

@@ -295,6 +295,42 @@ class ConsistencyPolicy(ChunkModule):
         """The teacher's DDIM step ``t -> s`` (η = 0, unclipped) with its ε."""
         return self._land(x, eps, self._clean(x, eps, t), s)[0]
 
+    def teacher_solve(self, teacher: DiffusionPolicy, x: torch.Tensor, t: torch.Tensor, cond: torch.Tensor,
+                      ode_steps: int, skip: int) -> torch.Tensor:
+        """The teacher's ODE from ``x`` ``(B, T_H, A)`` at levels ``t`` ``(B,)``: ``ode_steps`` DDIM steps of
+        ``skip`` levels each (η = 0, unclipped), stopping at clean; ``(B, T_H, A)`` (no gradient)."""
+        with torch.no_grad():
+            x_u, level = x.clone(), t
+            for _ in range(ode_steps):
+                live = level > CLEAN  # rows already clean skip the teacher (a long solve is ~half of them)
+                if not bool(live.any()):
+                    break
+                at, nxt = level[live], (level - skip).clamp(min=CLEAN)
+                x_u[live] = self._ddim(x_u[live], teacher.net(x_u[live], at, cond[live]), at, nxt[live])
+                level = nxt
+        return x_u
+
+    def level_probe(self, batch: Mapping[str, Any], teacher: DiffusionPolicy, level: int,
+                    generator: torch.Generator | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """What this student's jump to clean and the teacher's whole ODE (DDIM-16's spacing) make of the
+        same input at ``level``: the batch's demonstrated chunk noised to it (pure noise at the top
+        level, as a sampling's first jump starts). ``(student, teacher)`` env actions, each ``(B, T_H, 7)``:
+        the error of one jump of a chained sampling, level by level (a diagnostic)."""
+        if not 0 <= level <= self.config.top:
+            raise ValueError(f"level must lie in [0, {self.config.top}], got {level}")
+        with torch.no_grad():
+            cond = self._encode_obs(batch["obs"])  # (B, To * D)
+            rows = cond.shape[0]
+            x0 = self._normalized_actions(batch, rows)  # (B, T_H, A)
+            t = torch.full((rows,), level, dtype=torch.long, device=x0.device)
+            noise = randn(tuple(x0.shape), generator, x0.device, x0.dtype)
+            x_t = noise if level == self.config.top else self._noised(x0, t, noise)
+            skip = self.config.ddim16_spacing
+            solved = self.teacher_solve(teacher, x_t, t, cond, -(-(level + 1) // skip), skip)  # to clean
+            clean = torch.full_like(t, CLEAN)
+            _, jumped = self.jump(x_t, t, clean, cond, clip=self.config.teacher.clip_sample)
+            return self._unnormalized_env_actions(jumped), self._unnormalized_env_actions(solved)
+
     # ------------------------------------------------------------------ training
 
     def distillation_loss(self, batch: Mapping[str, Any], teacher: DiffusionPolicy,
@@ -334,15 +370,7 @@ class ConsistencyPolicy(ChunkModule):
         x_t = self._noised(x0, t, noise)
         if chain_steps:  # the sampler's first jump starts from N(0, I), not from a noised demonstration
             x_t = torch.where((t == self.config.top).reshape(-1, 1, 1), noise, x_t)
-        with torch.no_grad():  # the teacher's ODE t -> u, DDIM steps of ``skip`` levels (η = 0, unclipped)
-            x_u, level = x_t.clone(), t
-            for _ in range(ode_steps):
-                live = level > CLEAN  # rows already clean skip the teacher (a long solve is ~half of them)
-                if not bool(live.any()):
-                    break
-                at, nxt = level[live], (level - skip).clamp(min=CLEAN)
-                x_u[live] = self._ddim(x_u[live], teacher.net(x_u[live], at, cond[live]), at, nxt[live])
-                level = nxt
+        x_u = self.teacher_solve(teacher, x_t, t, cond, ode_steps, skip)
         # the student's jumps t -> s and, for DSM on the first half of the rows, d -> clean, in one pass
         half = (rows + 1) // 2
         d = randint(k, half, generator, x0.device)

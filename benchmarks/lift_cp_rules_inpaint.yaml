@@ -1,0 +1,34 @@
+# Issue H (with G's coherence option): lift_cp_rules.yaml's rules with CP-1 again, each with the option
+# `inpaint4` (the one chosen for Can's DDIM-16 policy on calibration-block seeds, can_coherence_pilot.yaml),
+# calibrated anew with it (its own cells), on the same test seeds, so each pairs with the same rule and
+# with fixed 16 without the option in results/lift_cp_rules. With CP-1's single jump the tie is a copy:
+# the first 4 actions of the new chunk are the old plan's next 4 (coherence.until 1 of 1 jump), and the
+# policy's own actions start at the 5th. Fixed 4 with the option is the coherence gate's cell.
+#   .venv/bin/sahorizon benchmark --config benchmarks/lift_cp_rules_inpaint.yaml
+#   .venv/bin/python benchmarks/policy_pairs.py results/lift_cp_rules results/lift_cp_rules_inpaint --task lift \
+#       --disturbance none --rule sa
+name: lift_cp_rules_inpaint
+out: ../results/lift_cp_rules_inpaint
+target_avg_horizon: 16
+episodes: 100
+seed_start: 100000
+calibration: {episodes: 20, confirm_episodes: 60, seed_start: 300000, tolerance: 0.25}
+rules: [fixed, sa, random, oracle, dvac]
+rule_options:
+  oracle: {radius: 0.10, lookahead: true, open_only: true, far: 24, plan_gripper: true}
+  dvac: {samples: 4}
+pareto: {exec_horizons: [4]}
+coherence:
+  inpaint4: {mode: inpaint, steps: 4}
+workers: 1
+threads: 1
+disturbances:
+  none: {kind: none}
+  moving: {kind: moving, trigger_distance: 0.06, speed: 0.05}
+  jumping: {kind: jumping, trigger_distance: 0.06, magnitude: 0.06}
+tasks:
+  lift:
+    checkpoints: [../artifacts/lift_cp_edm]
+    forecaster: ../artifacts/lift_forecaster_l1
+    sampler: cp
+    num_inference_steps: 1
