@@ -64,7 +64,8 @@ def tiny_consistency(num_inference_steps: int = 1, **overrides) -> ConsistencyPo
 TINY_POLICIES: dict[str, Callable[[], torch.nn.Module]] = {"diffusion": tiny_diffusion, "consistency": tiny_consistency}
 # Settings of a registered policy that change how it samples, run through the same suite: "<name> (<what>)".
 TINY_VARIANTS: dict[str, Callable[[], torch.nn.Module]] = {
-    "consistency (edm output)": lambda: ConsistencyPolicy.from_teacher(tiny_diffusion(), output="edm").eval()}
+    "consistency (edm output)": lambda: ConsistencyPolicy.from_teacher(tiny_diffusion(), output="edm").eval(),
+    "consistency (hybrid output)": lambda: ConsistencyPolicy.from_teacher(tiny_diffusion(), output="hybrid").eval()}
 
 
 @pytest.fixture(autouse=True)

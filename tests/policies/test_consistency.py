@@ -44,8 +44,12 @@ def test_config_round_trip_chain_and_sampler_checks():
     assert ConsistencyPolicyConfig.from_dict(edm.to_dict()) == edm
     old = {k: v for k, v in config.to_dict().items() if k != "output"}  # a checkpoint from before the option
     assert ConsistencyPolicyConfig.from_dict(old).output == "epsilon"
-    with pytest.raises(ValueError, match="output must be one of epsilon, edm"):
+    with pytest.raises(ValueError, match="output must be one of epsilon, edm, hybrid"):
         ConsistencyPolicyConfig(tiny_config(), output="sample")
+    hybrid = ConsistencyPolicyConfig(tiny_config(), output="hybrid", hybrid_sigma=1.5)
+    assert ConsistencyPolicyConfig.from_dict(hybrid.to_dict()) == hybrid and "hybrid_sigma" not in edm.to_dict()
+    with pytest.raises(ValueError, match="hybrid_sigma must be a number > 0, got 0"):
+        ConsistencyPolicyConfig(tiny_config(), output="hybrid", hybrid_sigma=0)
 
 
 def test_the_jump_is_diffusers_ddim_step_with_the_students_epsilon():
@@ -112,6 +116,35 @@ def test_edm_output_keeps_the_boundary_and_does_not_amplify_the_networks_error_a
         eps, got = policy._read(x_t, policy._output_target(x_t, x0_true, noise, t), t)
         torch.testing.assert_close(got, x0_true, rtol=1e-4, atol=1e-4)
         torch.testing.assert_close(eps, noise, rtol=1e-3, atol=1e-3)
+
+
+def test_hybrid_output_reads_edm_above_its_sigma_and_epsilon_below():
+    """Level 90 (σ 7) is read as edm, 60 (σ 1.4) and 30 as ε: the same outputs give edm's clean
+    estimate at 90 and the ε student's at 60 and 30, and the DSM target follows the read."""
+    eps_student = _perturbed(tiny_consistency())
+    reads = {}
+    for output in ("epsilon", "edm", "hybrid"):
+        policy = ConsistencyPolicy(ConsistencyPolicyConfig(eps_student.config.teacher, output=output),
+                                   eps_student.normalizer)
+        policy.load_state_dict(eps_student.state_dict())
+        reads[output] = policy
+    x = torch.randn(3, 8, eps_student.config.action_dim, generator=gen(3))
+    out = torch.randn(3, 8, eps_student.config.action_dim, generator=gen(4))
+    t = torch.tensor([90, 60, 30])
+    read = {name: p._read(x, out, t) for name, p in reads.items()}
+    for i, want in enumerate(("edm", "epsilon", "epsilon")):
+        for got, expected in zip(read["hybrid"], read[want]):
+            torch.testing.assert_close(got[i], expected[i])
+    assert not torch.allclose(read["edm"][1][1], read["epsilon"][1][1])  # the reads differ at 60
+    x0 = torch.rand(3, 8, eps_student.config.action_dim, generator=gen(6)) * 2 - 1
+    noise = torch.randn(3, 8, eps_student.config.action_dim, generator=gen(7))
+    x_t = reads["hybrid"]._noised(x0, t, noise)
+    _, back = reads["hybrid"]._read(x_t, reads["hybrid"]._output_target(x_t, x0, noise, t), t)
+    torch.testing.assert_close(back, x0, rtol=1e-4, atol=1e-4)
+    cond = torch.randn(3, eps_student.config.teacher.global_cond_dim, generator=gen(5))
+    with torch.no_grad():
+        same, _ = reads["hybrid"].jump(x, t, t, cond)
+    torch.testing.assert_close(same, x, rtol=1e-5, atol=1e-5)  # the boundary holds either way
 
 
 def test_the_warm_start_is_the_teachers_single_jump():

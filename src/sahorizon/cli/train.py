@@ -108,8 +108,10 @@ def consistency(
                                                    "starts from (3: 90/60/30, CP-1's top among them); 0: any "
                                                    "level, as CP.")] = 0,
     output: Annotated[str, typer.Option(help="The student's output: epsilon (the teacher's ε; warm start = the "
-                                              "teacher's jump) or edm (CP's preconditioning: CP-1's clean chunk "
-                                              "does not multiply the network's error by 7).")] = "epsilon",
+                                              "teacher's jump), edm (CP's preconditioning: CP-1's clean chunk "
+                                              "does not multiply the network's error by 7) or hybrid (edm at the "
+                                              "top level, where σ > 2, epsilon below: CP-3's later jumps keep "
+                                              "the teacher's warm start).")] = "epsilon",
     init: Annotated[Path | None, typer.Option(help="Start from this consistency student of the same teacher "
                                                    "(e.g. a finished run's final/, with a fresh schedule) instead "
                                                    "of the teacher's warm start.")] = None,

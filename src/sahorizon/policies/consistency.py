@@ -57,6 +57,12 @@ the boundary condition holds for any network. The jump's noise is the one ``x̂_
 ``(x_t − √ᾱ_t x̂_0) / √(1 − ᾱ_t)``. Its warm start copies the teacher's weights too, which now
 read differently: the untrained student is not the teacher's jump. Its DSM term is EDM's (unit
 weight on ``F``: ``F`` against ``(x_0 − c_skip x̃) / c_out``).
+``"hybrid"`` reads through EDM only where ``σ`` exceeds ``hybrid_sigma`` (2: level 90, σ 7,
+but not 60, σ 1.4, or 30, σ 0.7) and as ε below. Level by level (``consistency_fidelity.py
+--levels``), the edm students' jumps from 60 and 30 are worse than the ε students' (Can, 30: 2.2
+cm from the teacher's ODE against 1.0), because an ε read at low noise makes the warm start
+nearly the teacher's exact step while EDM's read of the same weights starts those levels from
+scratch; only the top level gains from EDM (3.0 cm against 6.3). The hybrid keeps both.
 
 **Sampling** (``sampler="cp"``, ``num_inference_steps`` n): the steps start at levels
 ``round(top · (n − i) / n)``, ``i = 0..n−1`` (1 step: 90; 3 steps: 90, 60, 30), the first from
@@ -87,7 +93,7 @@ from sahorizon.policies.diffusion import DiffusionPolicy, DiffusionPolicyConfig
 from sahorizon.policies.unet import ConditionalUnet1D, UNetConfig
 
 SAMPLERS: tuple[str, ...] = ("cp",)
-OUTPUTS: tuple[str, ...] = ("epsilon", "edm")  # what the network's output is read as (module docstring)
+OUTPUTS: tuple[str, ...] = ("epsilon", "edm", "hybrid")  # what the network's output is read as (module docstring)
 SIGMA_DATA = 0.5  # EDM's (and CP's) σ_data, in the normaliser's [-1, 1] action space
 TARGETS: tuple[str, ...] = ("ctm", "cm")  # where the distilled jumps land: any lower level (CP's) or clean
 DSM_LEVELS: tuple[str, ...] = ("clean", "same")  # where the denoising term's jumps land
@@ -102,7 +108,8 @@ class ConsistencyPolicyConfig:
     teacher: DiffusionPolicyConfig
     num_inference_steps: int = 1
     top_level: int | None = None  # None: DDIM-16's first timestep (90 for K = 100)
-    output: str = "epsilon"  # the network's output read as ε (the teacher's) or "edm" (CP's preconditioning)
+    output: str = "epsilon"  # the network's output read as ε (the teacher's), "edm" (CP's preconditioning) or "hybrid"
+    hybrid_sigma: float = 2.0  # "hybrid": EDM's read where σ exceeds this (level 90's σ is 7, 60's 1.4), ε's below
 
     def __post_init__(self) -> None:
         if not isinstance(self.teacher, DiffusionPolicyConfig):
@@ -116,6 +123,9 @@ class ConsistencyPolicyConfig:
                                            or not 0 <= self.top_level < k):
             raise ValueError(f"ConsistencyPolicyConfig.top_level must be an int in [0, {k - 1}], got {self.top_level!r}")
         check_choice("output", self.output, OUTPUTS)
+        if isinstance(self.hybrid_sigma, bool) or not isinstance(self.hybrid_sigma, (int, float)) \
+                or not self.hybrid_sigma > 0:
+            raise ValueError(f"ConsistencyPolicyConfig.hybrid_sigma must be a number > 0, got {self.hybrid_sigma!r}")
         self.resolve_sampler(None, self.num_inference_steps)
 
     @property
@@ -176,7 +186,8 @@ class ConsistencyPolicyConfig:
 
     def to_dict(self) -> dict[str, Any]:
         return {"teacher": self.teacher.to_dict(), "num_inference_steps": self.num_inference_steps,
-                "top_level": self.top_level, "output": self.output}
+                "top_level": self.top_level, "output": self.output,
+                **({"hybrid_sigma": self.hybrid_sigma} if self.output == "hybrid" else {})}
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> ConsistencyPolicyConfig:
@@ -259,24 +270,35 @@ class ConsistencyPolicy(ChunkModule):
         var = (1 - a) / a  # σ²
         return SIGMA_DATA ** 2 / (var + SIGMA_DATA ** 2), var.sqrt() * SIGMA_DATA / (var + SIGMA_DATA ** 2).sqrt()
 
+    def _edm(self, a: torch.Tensor) -> torch.Tensor | None:
+        """Which rows ``(B, 1, 1)`` read the output through EDM's preconditioning, for ``ᾱ`` ``(B, 1, 1)``
+        (None: none do)."""
+        if self.config.output == "epsilon":
+            return None
+        if self.config.output == "edm":
+            return torch.ones_like(a, dtype=torch.bool)
+        return (1 - a) > self.config.hybrid_sigma ** 2 * a  # σ² = (1 − ᾱ) / ᾱ above hybrid_sigma²
+
     def _read(self, x: torch.Tensor, out: torch.Tensor, t: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The network's output at ``x_t`` as ``(ε̂, x̂_0)`` under the config's ``output``."""
-        if self.config.output == "epsilon":
-            return out, self._clean(x, out, t)
         a = self._alpha(t, x)
+        edm = self._edm(a)
+        if edm is None:
+            return out, self._clean(x, out, t)
         c_skip, c_out = self._preconditioning(a)
         x0 = c_skip * x / a.sqrt() + c_out * out
         noisy = (1 - a) > 0  # at clean (ᾱ = 1) x̂_0 = x and the noise is moot: 0
         eps = torch.where(noisy, (x - a.sqrt() * x0) / (1 - a).clamp(min=1e-12).sqrt(), torch.zeros_like(x))
-        return eps, x0
+        return torch.where(edm, eps, out), torch.where(edm, x0, self._clean(x, out, t))
 
     def _output_target(self, x_t: torch.Tensor, x0: torch.Tensor, noise: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
         """What the network should output at ``x_t = noised(x0, t, noise)`` (the DSM term's target)."""
-        if self.config.output == "epsilon":
-            return noise
         a = self._alpha(t, x0)
+        edm = self._edm(a)
+        if edm is None:
+            return noise
         c_skip, c_out = self._preconditioning(a)
-        return (x0 - c_skip * x_t / a.sqrt()) / c_out
+        return torch.where(edm, (x0 - c_skip * x_t / a.sqrt()) / c_out, noise)
 
     def _land(self, x: torch.Tensor, eps: torch.Tensor, x0: torch.Tensor, s: torch.Tensor,
               clip: bool = False) -> tuple[torch.Tensor, torch.Tensor]:

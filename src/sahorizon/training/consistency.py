@@ -47,7 +47,7 @@ class DistillConfig:
     dsm_weight: float = 1.0  # CP's weight of the denoising term
     dsm_level: str = "clean"  # the denoising term's jumps: to clean (CP's code) or "same" level (CTM's g(x_t, t, t))
     chain_steps: int = 0  # n > 0: jumps start only from an n-step sampling's levels (0: any level, CP's)
-    output: str = "epsilon"  # the student's output: the teacher's ε (its warm start) or "edm" (CP's preconditioning)
+    output: str = "epsilon"  # the student's output: the teacher's ε (its warm start), "edm" (CP's preconditioning), "hybrid"
     init: str | None = None  # a student of the same teacher to start from (None: the teacher's warm start)
     num_inference_steps: int = 1  # the checkpoint's default jumps, used by the selection rollouts
     eval_every: int = 0
