@@ -396,6 +396,38 @@ def test_a_calibration_that_misses_a_tightened_tolerance_is_redone(tiny_sa_run, 
     assert len(path.read_text().splitlines()) == 2  # misses 0.25: redone and appended
 
 
+def test_a_cell_off_target_on_the_test_seeds_is_recalibrated_once_on_more_seeds(tiny_sa_run, tmp_path, monkeypatch):
+    """With ``off_target_episodes``, a calibrated cell whose test mean T_a misses T_avg by more than
+    ON_TARGET is recalibrated on the widened seeds, starting at its threshold, and run again; the
+    old rows stay, superseded; a second run does nothing more."""
+    from sahorizon.evaluation import report
+    from sahorizon.evaluation.report import load_rows
+
+    checkpoint, forecaster = tiny_sa_run
+    base = {"rules": ["sa"], "pareto": {"exec_horizons": []}, "disturbances": {"none": {"kind": "none"}}}
+    cfg = _config(tmp_path, checkpoint, forecaster, **base,
+                  calibration={"episodes": 1, "max_iterations": 4, "tolerance": 0.5, "off_target_episodes": 1})
+    out = run_benchmark(cfg)
+    path = out / "calibration.jsonl"
+    (row,) = [json.loads(line) for line in path.read_text().splitlines()]
+    row["calibration"]["c_att"] = 1e-6  # as if the threshold had not carried over: every chunk at t_min
+    path.write_text(json.dumps(row) + "\n")
+    monkeypatch.setattr(report, "ON_TARGET", 1.0)
+    run_benchmark(cfg)  # the cell runs again at 1e-6 (T_a 1, 3 off T_avg 4), then is widened
+    cals = [json.loads(line) for line in path.read_text().splitlines()]
+    assert len(cals) == 2 and cals[1]["calibration"]["seeds"] == [300000, 300001]
+    assert 1e-6 in [c for c, _ in cals[1]["calibration"]["history"]] and cals[1]["calibration"]["c_att"] != 1e-6
+    after = (out / "results.jsonl").read_text()
+    assert len(after.splitlines()) == 6  # the first 2, the 2 at 1e-6, the 2 at the widened threshold
+    rows, _ = load_rows(out)
+    assert len(rows) == 2 and all(r.spec["rule"]["c_att"] == cals[1]["calibration"]["c_att"] for r in rows)
+    run_benchmark(cfg)  # widened once: nothing more, even if still off target
+    assert len(path.read_text().splitlines()) == 2 and (out / "results.jsonl").read_text() == after
+    with pytest.raises(ValueError, match="test and calibration seeds overlap"):
+        _config(tmp_path, checkpoint, forecaster, **base, seed_start=300001,
+                calibration={"episodes": 1, "off_target_episodes": 1})
+
+
 def test_headline_cells_get_more_seeds_the_same_for_every_rule(tmp_path):
     cfg = BenchmarkConfig.from_dict({
         "out": "x", "rules": ["fixed", "oracle"], "episodes": 3, "target_avg_horizon": 16,

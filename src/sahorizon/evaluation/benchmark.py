@@ -20,6 +20,12 @@ the config's ``rule_options.<rule>``.
 ``headline`` gives every rule at T_avg in some disturbances more test seeds (the same for all),
 for a paired comparison powered to a wanted half-width.
 
+``calibration.off_target_episodes`` n > 0: once every episode has run, a calibrated cell whose test
+episodes averaged a T_a outside T_avg ± 0.5 (its threshold did not carry over from the calibration
+seeds) is recalibrated on n more calibration seeds, starting at its threshold, and its episodes are
+run again (the old rows stay in the file, superseded); once per cell, so one still off target is
+reported as such.
+
 Files in ``out``: ``calibration.jsonl`` (a :class:`~sahorizon.evaluation.results.CalibrationRow`
 per calibration, the latest of a key counting), ``calibration_episodes.jsonl`` (every calibration
 episode, so an interrupted calibration resumes), ``results.jsonl`` (an :class:`~sahorizon.evaluation.results.EpisodeRow` per
@@ -49,6 +55,7 @@ import json
 import multiprocessing as mp
 import os
 import warnings
+from collections import defaultdict
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -178,7 +185,7 @@ class BenchmarkConfig:
             raise ValueError(f"headline.disturbances {missing} are not in the config ({', '.join(self.disturbances)})")
         if self.headline_disturbances and self.headline_episodes < self.episodes:
             raise ValueError(f"headline.episodes ({self.headline_episodes}) must be at least episodes ({self.episodes})")
-        overlap = set(self.seeds) & set(self.calibration.seeds)
+        overlap = set(self.seeds) & set(self.calibration.widened.seeds)
         if overlap:
             raise ValueError(f"test and calibration seeds overlap (e.g. {min(overlap)}); keep them apart")
 
@@ -415,17 +422,20 @@ def _base_spec(cfg: BenchmarkConfig, cell: CellKey, rule: str | None = None) -> 
 CALIBRATION_EPISODES = "calibration_episodes.jsonl"  # every calibration try's episodes, so a killed run resumes
 
 
-def run_calibrations(cfg: BenchmarkConfig, progress: Progress | None = None) -> dict[str, Calibration]:
+def run_calibrations(cfg: BenchmarkConfig, progress: Progress | None = None,
+                     widen: frozenset[str] = frozenset()) -> dict[str, Calibration]:
     """The threshold of every calibrated cell (global protocol), by ``CalibrationKey.key()``;
     cached in ``calibration.jsonl``. A cached calibration measured on other seeds than the config's
     calibration now names (e.g. ``confirm_episodes`` raised), of a rule whose settings have changed
     since (``rule_options``), or whose mean T_a misses a tolerance tightened since, is redone,
     starting at its threshold; the new row is appended and the cell's rows made before stop counting
-    (``current_rows``)."""
+    (``current_rows``). The keys in ``widen`` (cells that missed their target on the test seeds,
+    :func:`off_target_keys`) are recalibrated on ``calibration.widened``'s seeds, and a calibration on
+    those seeds is current as well."""
     log = calibration_log(cfg.out)
     rows = latest(log.read())
     done = {k: (row.key, row.calibration) for k, row in rows.items()}
-    seeds = list(cfg.calibration.seeds)
+    seeds, wide = list(cfg.calibration.seeds), list(cfg.calibration.widened.seeds)
     wanted: dict[str, tuple[CalibrationKey, CellKey]] = {}  # one per key; matched cells share it
     for cell in cells(cfg):
         key = calibration_key(cell)
@@ -440,12 +450,15 @@ def run_calibrations(cfg: BenchmarkConfig, progress: Progress | None = None) -> 
         # converged is reported as such, not retried on every run)
         loose = stale is not None and stale.converged and \
             abs(stale.mean_exec_horizon - stale.target_avg_horizon) > cfg.calibration.tolerance
-        if stale is not None and list(stale.seeds) == seeds and same_rule and not loose:
+        widening = name_key in widen
+        if stale is not None and list(stale.seeds) in ([wide] if widening else [seeds, wide]) and same_rule \
+                and not loose:
             continue
         name = f"{cell.task}/{cell.disturbance}/{key.rule}{'' if key.coherence == 'none' else ' + ' + key.coherence}" \
                f"/T_avg {cell.horizon}"
         emit(progress, "calibrate", i, len(wanted), name, unit="cell")
-        cal_cfg = replace(cfg.calibration, target_avg_horizon=float(cell.horizon))
+        cal_cfg = replace(cfg.calibration.widened if widening else cfg.calibration,
+                          target_avg_horizon=float(cell.horizon))
         known = [c for k, c in done.values() if (k.task, k.checkpoint, k.rule) == (key.task, key.checkpoint, key.rule)
                  and 0 < c.c_att < NEVER]
         if stale is not None and 0 < stale.c_att < NEVER:  # recalibrating: start where it was
@@ -550,11 +563,53 @@ def run_benchmark(cfg: BenchmarkConfig, progress: Progress | None = None) -> Pat
         return _run_locked(cfg, out, log, progress)
 
 
+def off_target_keys(cfg: BenchmarkConfig, rows: list[EpisodeRow]) -> frozenset[str]:
+    """The calibrations (``CalibrationKey.key()``) to widen: of each calibrated cell whose test
+    episodes are all in ``rows`` (current rows) and averaged a T_a outside T_avg ± ``ON_TARGET``
+    (issue G: recalibrated, not reported), unless already calibrated on the widened seeds (once:
+    a cell still off target then is reported as such). Empty when ``off_target_episodes`` is 0."""
+    from sahorizon.evaluation.report import off_target, summarize_cells
+
+    if not cfg.calibration.off_target_episodes:
+        return frozenset()
+    wide = list(cfg.calibration.widened.seeds)
+    calibrations = latest(calibration_log(cfg.out).read())
+    by_cell: dict[str, list[EpisodeRow]] = defaultdict(list)
+    for row in rows:
+        if row.cell is not None:
+            by_cell[row.cell.key()].append(row)
+    keys = set()
+    for cell in cells(cfg):
+        key = calibration_key(cell)
+        cal = calibrations.get(key.key()) if key is not None else None
+        got = by_cell.get(cell.key(), [])
+        if cal is None or list(cal.calibration.seeds) == wide or not set(cfg.cell_seeds(cell)) <= {r.seed for r in got}:
+            continue
+        if any(off_target(s) for s in summarize_cells(got)):
+            keys.add(key.key())
+    return frozenset(keys)
+
+
 def _run_locked(cfg: BenchmarkConfig, out: Path, log: RowLog, progress: Progress | None) -> Path:
-    from sahorizon.evaluation.report import current, write_report
+    from sahorizon.evaluation.report import ON_TARGET, current, write_report
 
     calibrations = run_calibrations(cfg, progress)
-    cal_rows = calibration_log(out).read()
+    _run_episodes(cfg, log, calibrations, progress)
+    widen = off_target_keys(cfg, current_rows(log.read(), calibration_log(out).read())[0])
+    if widen:
+        emit(progress, "off target", len(widen), None, f"{len(widen)} calibrated cell(s) missed T_avg ± "
+             f"{ON_TARGET} on the test seeds: recalibrated on {cfg.calibration.off_target_episodes} more "
+             f"calibration seeds and run again", unit="key")
+        calibrations = run_calibrations(cfg, progress, widen)
+        _run_episodes(cfg, log, calibrations, progress)
+    write_report(out, *current(log.read(), calibration_log(out).read(), str(log.path)))
+    return out
+
+
+def _run_episodes(cfg: BenchmarkConfig, log: RowLog, calibrations: dict[str, Calibration],
+                  progress: Progress | None) -> None:
+    """Every episode of the sweep not in ``log`` yet (superseded rows do not count), appended as it ends."""
+    cal_rows = calibration_log(cfg.out).read()
     kept, stale = current_rows(log.read(), cal_rows)
     if stale:
         emit(progress, "superseded", stale, None, f"{stale} rows made before their cell was recalibrated: kept in "
@@ -584,5 +639,3 @@ def _run_locked(cfg: BenchmarkConfig, out: Path, log: RowLog, progress: Progress
         finally:
             pool.terminate()
             pool.join()
-    write_report(out, *current(log.read(), calibration_log(out).read(), str(log.path)))
-    return out

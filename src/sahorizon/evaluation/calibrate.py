@@ -59,14 +59,18 @@ class CalibrationConfig:
     episodes: int = 20
     seed_start: int = CALIBRATION_SEED_START
     confirm_episodes: int = 0  # more calibration seeds the found threshold must also meet (pooled); 0: none
+    # a benchmark cell whose test episodes averaged a T_a outside T_avg ± 0.5 is recalibrated once on this
+    # many more calibration seeds (after the others) and run again; 0: it is reported as off target
+    off_target_episodes: int = 0
 
     def __post_init__(self) -> None:
         if self.target_avg_horizon < 1 or self.tolerance <= 0 or self.max_iterations < 1:
             raise ValueError("need target_avg_horizon >= 1, tolerance > 0 and max_iterations >= 1")
         if (self.initial_c_att is not None and self.initial_c_att <= 0) or self.episodes < 1 or self.seed_start < 0:
             raise ValueError("need initial_c_att > 0 (or None), episodes >= 1 and seed_start >= 0")
-        if self.confirm_episodes < 0:
-            raise ValueError(f"confirm_episodes must be >= 0, got {self.confirm_episodes}")
+        if self.confirm_episodes < 0 or self.off_target_episodes < 0:
+            raise ValueError(f"confirm_episodes and off_target_episodes must be >= 0, got {self.confirm_episodes} "
+                             f"and {self.off_target_episodes}")
 
     @property
     def first_tolerance(self) -> float:
@@ -80,6 +84,12 @@ class CalibrationConfig:
     def seeds(self) -> range:
         """Every calibration seed a result is measured on: the bisection's, then the confirmation's."""
         return range(self.seed_start, self.seed_start + self.episodes + self.confirm_episodes)
+
+    @property
+    def widened(self) -> CalibrationConfig:
+        """The calibration of a cell that missed its target on the test seeds: ``off_target_episodes``
+        more confirmation seeds."""
+        return replace(self, confirm_episodes=self.confirm_episodes + self.off_target_episodes, off_target_episodes=0)
 
 
 def _pooled(rows: list[EpisodeRow], earlier: list[int] = ()) -> tuple[float, list[int]]:
