@@ -9,12 +9,14 @@
 # (fixed 16 undisturbed is issue H's CP-1 figure), then the rest:
 #   .venv/bin/sahorizon benchmark --config benchmarks/lift_cp_rules.yaml --rule fixed --disturbance none
 #   .venv/bin/sahorizon benchmark --config benchmarks/lift_cp_rules.yaml
+# off_target_episodes: a calibrated cell whose test episodes average a T_a outside 16 +- 0.5 is
+# recalibrated once on 80 more calibration seeds and run again (issue G: recalibrated, not reported).
 name: lift_cp_rules
 out: ../results/lift_cp_rules
 target_avg_horizon: 16
 episodes: 100
 seed_start: 100000
-calibration: {episodes: 20, confirm_episodes: 60, seed_start: 300000, tolerance: 0.25}
+calibration: {episodes: 20, confirm_episodes: 60, seed_start: 300000, tolerance: 0.25, off_target_episodes: 80}
 rules: [fixed, sa, random, oracle, dvac]
 rule_options:
   oracle: {radius: 0.10, lookahead: true, open_only: true, far: 24, plan_gripper: true}

@@ -7,12 +7,14 @@
 #   .venv/bin/sahorizon benchmark --config benchmarks/lift_cp_rules_inpaint.yaml
 #   .venv/bin/python benchmarks/policy_pairs.py results/lift_cp_rules results/lift_cp_rules_inpaint --task lift \
 #       --disturbance none --rule sa
+# off_target_episodes: a calibrated cell whose test episodes average a T_a outside 16 +- 0.5 is
+# recalibrated once on 80 more calibration seeds and run again (issue G: recalibrated, not reported).
 name: lift_cp_rules_inpaint
 out: ../results/lift_cp_rules_inpaint
 target_avg_horizon: 16
 episodes: 100
 seed_start: 100000
-calibration: {episodes: 20, confirm_episodes: 60, seed_start: 300000, tolerance: 0.25}
+calibration: {episodes: 20, confirm_episodes: 60, seed_start: 300000, tolerance: 0.25, off_target_episodes: 80}
 rules: [fixed, sa, random, oracle, dvac]
 rule_options:
   oracle: {radius: 0.10, lookahead: true, open_only: true, far: 24, plan_gripper: true}
