@@ -25,6 +25,7 @@ calibration:
   episodes: 20
   seed_start: 300000
   confirm_episodes: 60
+  off_target_episodes: 80
 protocol: global
 gamma: 0.5
 t_min: 1
