@@ -62,7 +62,9 @@ but not 60, σ 1.4, or 30, σ 0.7) and as ε below. Level by level (``consistenc
 --levels``), the edm students' jumps from 60 and 30 are worse than the ε students' (Can, 30: 2.2
 cm from the teacher's ODE against 1.0), because an ε read at low noise makes the warm start
 nearly the teacher's exact step while EDM's read of the same weights starts those levels from
-scratch; only the top level gains from EDM (3.0 cm against 6.3). The hybrid keeps both.
+scratch; only the top level gains from EDM (3.0 cm against 6.3). The hybrid starts with the
+teacher's low-level jumps and EDM's top one; training all levels' shared weights moves both
+(README "Consistency Policy": with ``--chain-steps 1`` its low levels drifted from the warm start).
 
 **Sampling** (``sampler="cp"``, ``num_inference_steps`` n): the steps start at levels
 ``round(top · (n − i) / n)``, ``i = 0..n−1`` (1 step: 90; 3 steps: 90, 60, 30), the first from
