@@ -5,19 +5,7 @@ episodes: 100
 seed_start: 100000
 rules:
 - fixed
-- sa
-- random
-- oracle
-- dvac
-rule_options:
-  oracle:
-    radius: 0.1
-    lookahead: true
-    open_only: true
-    far: 32
-    plan_gripper: true
-  dvac:
-    samples: 4
+rule_options: {}
 calibration:
   tolerance: 0.25
   max_iterations: 16
@@ -25,6 +13,7 @@ calibration:
   episodes: 20
   seed_start: 300000
   confirm_episodes: 140
+  off_target_episodes: 160
 protocol: global
 gamma: 0.5
 t_min: 1
