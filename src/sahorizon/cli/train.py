@@ -110,8 +110,8 @@ def consistency(
     output: Annotated[str, typer.Option(help="The student's output: epsilon (the teacher's ε; warm start = the "
                                               "teacher's jump), edm (CP's preconditioning: CP-1's clean chunk "
                                               "does not multiply the network's error by 7) or hybrid (edm at the "
-                                              "top level, where σ > 2, epsilon below: CP-3's later jumps keep "
-                                              "the teacher's warm start).")] = "epsilon",
+                                              "top level, where σ > 2, epsilon below: CP-3's later jumps start "
+                                              "from the teacher's own).")] = "epsilon",
     init: Annotated[Path | None, typer.Option(help="Start from this consistency student of the same teacher "
                                                    "(e.g. a finished run's final/, with a fresh schedule) instead "
                                                    "of the teacher's warm start.")] = None,
