@@ -563,17 +563,20 @@ def run_benchmark(cfg: BenchmarkConfig, progress: Progress | None = None) -> Pat
         return _run_locked(cfg, out, log, progress)
 
 
-def off_target_keys(cfg: BenchmarkConfig, rows: list[EpisodeRow]) -> frozenset[str]:
+def off_target_keys(cfg: BenchmarkConfig) -> frozenset[str]:
     """The calibrations (``CalibrationKey.key()``) to widen: of each calibrated cell whose test
-    episodes are all in ``rows`` (current rows) and averaged a T_a outside T_avg ± ``ON_TARGET``
+    episodes all have current rows in ``cfg.out`` and averaged a T_a outside T_avg ± ``ON_TARGET``
     (issue G: recalibrated, not reported), unless already calibrated on the widened seeds (once:
-    a cell still off target then is reported as such). Empty when ``off_target_episodes`` is 0."""
+    a cell still off target then is reported as such). Empty, and nothing read, when
+    ``off_target_episodes`` is 0."""
     from sahorizon.evaluation.report import off_target, summarize_cells
 
     if not cfg.calibration.off_target_episodes:
         return frozenset()
     wide = list(cfg.calibration.widened.seeds)
-    calibrations = latest(calibration_log(cfg.out).read())
+    cal_rows = calibration_log(cfg.out).read()
+    rows, _ = current_rows(episode_log(cfg.out).read(), cal_rows)
+    calibrations = latest(cal_rows)
     by_cell: dict[str, list[EpisodeRow]] = defaultdict(list)
     for row in rows:
         if row.cell is not None:
@@ -595,7 +598,7 @@ def _run_locked(cfg: BenchmarkConfig, out: Path, log: RowLog, progress: Progress
 
     calibrations = run_calibrations(cfg, progress)
     _run_episodes(cfg, log, calibrations, progress)
-    widen = off_target_keys(cfg, current_rows(log.read(), calibration_log(out).read())[0])
+    widen = off_target_keys(cfg)
     if widen:
         emit(progress, "off target", len(widen), None, f"{len(widen)} calibrated cell(s) missed T_avg ± "
              f"{ON_TARGET} on the test seeds: recalibrated on {cfg.calibration.off_target_episodes} more "
