@@ -1,7 +1,8 @@
 # Issue G: every horizon rule at T_avg 16 on Can, DDIM-16, paired on the same test seeds, undisturbed and
 # under both disturbances, as lift_rules.yaml does for Lift. Shipped models only, so the run resumes from the
-# committed rows on any machine: policy artifacts/can_policy, forecaster artifacts/can_forecaster (README says
-# how each was made).
+# committed rows on any machine: policy artifacts/can_policy, forecasters artifacts/can_forecaster (labels from the
+# dataset's actions) and artifacts/can_forecaster_policy (labels averaged over 8 policy samples, a ~ pi(.|o));
+# README says how each was made.
 #   .venv/bin/sahorizon benchmark --config benchmarks/can_rules.yaml
 # Disturbance strengths chosen on calibration seeds (can_strength.yaml, 30 episodes each, fixed T_a 16):
 # undisturbed 0.90; moving 5 cm/s 0.83, 10 cm/s 0.60, 15 cm/s 0.03; jumping 2 cm 0.60, 4 cm 0.37, 6 cm 0.37,
@@ -17,7 +18,10 @@ seed_start: 100000
 # off_target_episodes: at 440 seeds SA moving (15.49) and the oracle moving (16.52) fell just outside 16 +- 0.5:
 # recalibrated once on 160 more calibration seeds (300160-300319) and run again
 calibration: {episodes: 20, confirm_episodes: 140, seed_start: 300000, tolerance: 0.25, off_target_episodes: 160}
-rules: [fixed, oracle, sa, random]
+# sa:policy: SA with the forecaster trained on policy-expectation labels (8 DDIM-16 samples of artifacts/can_policy
+# per demo step, artifacts/can_forecaster_policy); the rows already run are kept (a cell's rows do not depend on
+# which other rules the config lists)
+rules: [fixed, oracle, sa, random, "sa:policy"]
 rule_options:
   # far 32 (T_H), chosen on Can's calibration seeds by Lift's rule (can_oracle_far.yaml: undisturbed fixed
   # 16/20/24/28/32 scored 0.90/0.88/0.90/0.88/0.85 on 40 seeds, none more than 5 points below 16). 32 meets
@@ -38,3 +42,4 @@ tasks:
   can:
     checkpoints: [../artifacts/can_policy]
     forecaster: ../artifacts/can_forecaster
+    forecasters: {"sa:policy": ../artifacts/can_forecaster_policy}
