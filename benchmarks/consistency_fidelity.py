@@ -12,7 +12,10 @@ demonstrator's actions of the window (position, cm), the teacher's included, and
 from ``--spread-noises`` initial noises in all: the spread is the root of the position variance
 across them (summed over x, y, z; cm), at the chunk's first action and averaged over the chunk. A
 student that shortcuts its teacher spreads as little; one that passes on the noise spreads more. ``warm start`` is the
-untrained student (the teacher's single DDIM jump from level 90).
+untrained student (the teacher's single DDIM jump from level 90); ``teacher DDIM-16, unclipped`` is
+the teacher sampled without clipping its clean estimates to [-1, 1], the ODE the students are
+distilled along (``ConsistencyPolicy.teacher_solve``), so its distance to the teacher says what
+the clipping the students are not taught changes.
 
 ``--levels 90 60 30`` adds a table of each student's single jumps, level by level
 (:meth:`ConsistencyPolicy.level_probe`): from the held-out demonstrated chunk noised to the level
@@ -25,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -50,7 +54,7 @@ def main() -> None:
     torch.set_num_threads(args.threads)
 
     from sahorizon.data.dataset import SequenceDataset
-    from sahorizon.policies import ConsistencyPolicy, load_policy
+    from sahorizon.policies import ConsistencyPolicy, DiffusionPolicy, load_policy
     from sahorizon.training.consistency import load_teacher
     from sahorizon.training.policy import demo_task
 
@@ -91,7 +95,12 @@ def main() -> None:
         print(f"| {name} | {to_teacher:.2f} | {grip:.1%} | {to_demo:.2f} | {first:.2f} / {whole:.2f} |")
 
     row(f"teacher DDIM-16 ({args.teacher})", teacher)
-    row("warm start", ConsistencyPolicy.from_teacher(teacher), num_inference_steps=args.steps)
+    if c.clip_sample:  # the ODE the students are distilled along (teacher_solve) does not clip x̂0
+        unclipped = DiffusionPolicy(replace(c, clip_sample=False), teacher.normalizer)
+        unclipped.load_state_dict(teacher.state_dict())
+        row("teacher DDIM-16, unclipped", unclipped.eval())
+    warm = "v" if c.prediction_type == "v_prediction" else "epsilon"  # the read that starts as the teacher's jump
+    row("warm start", ConsistencyPolicy.from_teacher(teacher, output=warm), num_inference_steps=args.steps)
     for path in args.students:
         row(str(path), load_policy(path), num_inference_steps=args.steps)
     if args.levels:
