@@ -2,8 +2,8 @@
 # under both disturbances (fixed T_a 16 loses 22-37 points to them on this policy: lift_reaction,
 # lift_coherence_pilot). Shipped models only, so the run resumes from the committed rows on any machine:
 #   policy artifacts/lift_policy; forecasters artifacts/lift_forecaster (labels from the dataset's actions)
-#   and artifacts/lift_forecaster_policy (labels averaged over 8 policy samples, a ~ pi(.|o)); README says
-#   how each was made.
+#   artifacts/lift_forecaster_policy (labels averaged over 8 policy samples, a ~ pi(.|o)) and
+#   artifacts/lift_forecaster_authors (the authors' regime); README says how each was made.
 #   .venv/bin/sahorizon benchmark --config benchmarks/lift_rules.yaml
 name: lift_rules
 out: ../results/lift_rules
@@ -21,7 +21,10 @@ calibration: {episodes: 20, confirm_episodes: 60, seed_start: 300000, tolerance:
 # left out for now: its calibration on lift/none bounced
 # between mean T_a 8.4 and 18.0 for thresholds equal to four digits (16 tries, not converged; row kept in
 # calibration.jsonl); see the README
-rules: [fixed, oracle, sa, random, "sa:policy"]
+# sa:authors: SA in the authors' regime (README): labels read at the fixed sigma 0.03, in-sample, from a score model
+# trained with the Jacobian penalty whose weight (0.01) benchmarks/jacobian_penalty.py chose on held-out demos
+# (runs/lift_scores_jac0.01), and their forecaster artifacts/lift_forecaster_authors
+rules: [fixed, oracle, sa, random, "sa:policy", "sa:authors"]
 rule_options:
   # far 24, not T_H: chosen on calibration seeds (lift_oracle_far.yaml); with far = T_H the oracle lost 22
   # points undisturbed, because 32-step chunks cost this policy success wherever they run.
@@ -43,4 +46,4 @@ tasks:
   lift:
     checkpoints: [../artifacts/lift_policy]
     forecaster: ../artifacts/lift_forecaster
-    forecasters: {"sa:policy": ../artifacts/lift_forecaster_policy}
+    forecasters: {"sa:policy": ../artifacts/lift_forecaster_policy, "sa:authors": ../artifacts/lift_forecaster_authors}
