@@ -8,6 +8,7 @@ rules:
 - oracle
 - sa
 - random
+- sa:policy
 rule_options:
   oracle:
     radius: 0.1
@@ -22,7 +23,7 @@ calibration:
   episodes: 20
   seed_start: 300000
   confirm_episodes: 140
-  off_target_episodes: 0
+  off_target_episodes: 160
 protocol: global
 gamma: 0.5
 t_min: 1
@@ -70,3 +71,5 @@ tasks:
     checkpoints:
     - ../../artifacts/can_policy
     forecaster: ../../artifacts/can_forecaster
+    forecasters:
+      sa:policy: ../../artifacts/can_forecaster_policy

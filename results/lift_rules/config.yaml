@@ -4,8 +4,19 @@ target_avg_horizon: 16
 episodes: 100
 seed_start: 100000
 rules:
+- fixed
+- oracle
+- sa
+- random
 - sa:policy
-rule_options: {}
+- sa:authors
+rule_options:
+  oracle:
+    radius: 0.1
+    lookahead: true
+    open_only: true
+    far: 24
+    plan_gripper: true
 calibration:
   tolerance: 0.25
   max_iterations: 16
@@ -18,7 +29,10 @@ protocol: global
 gamma: 0.5
 t_min: 1
 pareto:
-  exec_horizons: []
+  exec_horizons:
+  - 4
+  - 8
+  - 32
   target_avg_horizons: []
 headline:
   episodes: 300
@@ -60,3 +74,4 @@ tasks:
     forecaster: ../../artifacts/lift_forecaster
     forecasters:
       sa:policy: ../../artifacts/lift_forecaster_policy
+      sa:authors: ../../artifacts/lift_forecaster_authors
