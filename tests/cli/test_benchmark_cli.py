@@ -1,7 +1,13 @@
 """`sahorizon calibrate` and `sahorizon benchmark` through the CLI, on a real (tiny) Lift run."""
 
 import json
+import os
+import signal
+import subprocess
+import sys
+import time
 
+import yaml
 from typer.testing import CliRunner
 
 from sahorizon.cli.main import app
@@ -56,3 +62,35 @@ def test_calibrate_stops_at_an_unreachable_target_and_exits_non_zero(tiny_sa_run
     assert r.exit_code == 1 and "was not reached" in r.output, r.output
     cal = json.loads(out.read_text())["calibration"]
     assert not cal["converged"] and len(cal["history"]) == 1 and cal["history"][0][0] == 1e12
+
+
+def test_a_sigterm_stops_a_background_benchmark_keeping_its_rows_and_freeing_its_lock(tiny_sa_run, tmp_path):
+    """``kill PID`` of a benchmark started with ``&`` (SIGINT ignored) ends it as Ctrl-C does: the finished
+    episodes stay, the lock goes, and the same command continues."""
+    checkpoint, _ = tiny_sa_run
+    out = tmp_path / "bench"
+    config = tmp_path / "b.yaml"
+    config.write_text(yaml.safe_dump({"out": str(out), "episodes": 30, "max_steps": 24, "rules": ["fixed"],
+                                      "target_avg_horizon": 4, "workers": 1,
+                                      "disturbances": {"none": {"kind": "none"}},
+                                      "tasks": {"lift": {"checkpoints": [str(checkpoint)]}}}))
+    command = [sys.executable, "-c", "from sahorizon.cli.main import main; main()", "benchmark", "--config", str(config)]
+    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+    results, lock = out / "results.jsonl", out / "results.jsonl.lock"
+    deadline = time.monotonic() + 240
+    while not (results.exists() and results.read_text().count("\n") >= 2) and proc.poll() is None:
+        assert time.monotonic() < deadline, "no episode finished in 240 s"
+        time.sleep(0.2)
+    assert proc.poll() is None, proc.communicate()
+    os.kill(proc.pid, signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "interrupted; finished episodes are kept" in err and "Traceback" not in err
+    assert not lock.exists()
+    kept = [json.loads(line)["seed"] for line in results.read_text().splitlines() if line.strip()]
+    assert 2 <= len(kept) < 30
+    r = runner.invoke(app, ["benchmark", "--config", str(config)])
+    assert r.exit_code == 0, r.output
+    seeds = [json.loads(line)["seed"] for line in results.read_text().splitlines() if line.strip()]
+    assert sorted(seeds) == list(range(100000, 100030)) and seeds[:len(kept)] == kept

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import signal
+from types import FrameType
+
 import typer
 
 from sahorizon.cli import attention as attention_cmd
@@ -27,5 +30,25 @@ app.command("calibrate")(benchmark_cmd.calibrate)
 app.command("benchmark")(benchmark_cmd.benchmark)
 app.command("report")(report_cmd.report)
 
-if __name__ == "__main__":
+
+
+def _terminate_as_interrupt(signum: int, frame: FrameType | None) -> None:
+    """A SIGTERM (``kill``, a job manager's stop) ends a command as Ctrl-C does: training saves its state,
+    a benchmark keeps its finished episodes and releases its lock. It goes through the current SIGINT
+    handler where that is a Python function (so a held interrupt waits for the update), and raises at
+    once where SIGINT is ignored, as it is for a job started in the background with ``&``."""
+    handler = signal.getsignal(signal.SIGINT)
+    if callable(handler):
+        handler(signum, frame)
+    else:
+        raise KeyboardInterrupt
+
+
+def main() -> None:
+    """The ``sahorizon`` executable: the app, with SIGTERM taken as an interrupt."""
+    signal.signal(signal.SIGTERM, _terminate_as_interrupt)
     app()
+
+
+if __name__ == "__main__":
+    main()
