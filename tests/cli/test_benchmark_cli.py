@@ -94,3 +94,18 @@ def test_a_sigterm_stops_a_background_benchmark_keeping_its_rows_and_freeing_its
     assert r.exit_code == 0, r.output
     seeds = [json.loads(line)["seed"] for line in results.read_text().splitlines() if line.strip()]
     assert sorted(seeds) == list(range(100000, 100030)) and seeds[:len(kept)] == kept
+
+
+def test_a_narrowed_run_saves_the_whole_sweep_beside_its_rows(tiny_sa_run, tmp_path):
+    checkpoint, _ = tiny_sa_run
+    config = tmp_path / "b.yaml"
+    config.write_text(yaml.safe_dump({"out": str(tmp_path / "bench"), "episodes": 1, "max_steps": 8,
+                                      "rules": ["fixed"], "target_avg_horizon": 4, "workers": 1,
+                                      "disturbances": {"none": {"kind": "none"}, "jumping": {"kind": "jumping"}},
+                                      "tasks": {"lift": {"checkpoints": [str(checkpoint)]}}}))
+    r = runner.invoke(app, ["benchmark", "--config", str(config), "--disturbance", "none", "--episodes", "2"])
+    assert r.exit_code == 0, r.output
+    saved = yaml.safe_load((tmp_path / "bench" / "config.yaml").read_text())
+    assert sorted(saved["disturbances"]) == ["jumping", "none"] and saved["episodes"] == 2
+    rows = [json.loads(line) for line in (tmp_path / "bench" / "results.jsonl").read_text().splitlines()]
+    assert {r["cell"]["disturbance"] for r in rows} == {"none"} and len(rows) == 2

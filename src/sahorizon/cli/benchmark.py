@@ -107,18 +107,18 @@ def benchmark(
         cfg = BenchmarkConfig.from_yaml(config)
         overrides = {k: v for k, v in (("episodes", episodes), ("workers", workers),
                                        ("out", str(out) if out else None)) if v is not None}
+        sweep = cfg = replace(cfg, **overrides)
         if task or checkpoint or disturbance or rule:
             try:  # narrowed whole: the headline keeps only the disturbances that stay
                 cfg = cfg.only(task, checkpoint, disturbance, rule)
             except ValueError as err:
                 raise ValueError(f"{config}: {err}") from None
-        cfg = replace(cfg, **overrides)
     except (FileNotFoundError, KeyError, ValueError) as err:
         typer.echo(f"error: {err}", err=True)
         raise typer.Exit(2) from None
     try:
         with ProgressBars() as bars:
-            path = run_benchmark(cfg, bars)
+            path = run_benchmark(cfg, bars, sweep)
     except (FileExistsError, FileNotFoundError, RuntimeError, ValueError) as err:
         typer.echo(f"error: {err}", err=True)
         raise typer.Exit(2) from None

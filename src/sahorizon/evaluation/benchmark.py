@@ -542,11 +542,14 @@ def _per_episode_job(args: tuple[EpisodeSpec, CalibrationConfig, int]) -> Episod
     return calibrate_per_episode(spec, [spec.seed], cal_cfg, threads)[0]
 
 
-def run_benchmark(cfg: BenchmarkConfig, progress: Progress | None = None) -> Path:
+def run_benchmark(cfg: BenchmarkConfig, progress: Progress | None = None,
+                  sweep: BenchmarkConfig | None = None) -> Path:
     """Calibrate, run every missing episode, then write the tables and plots; returns ``out``.
 
     ``out`` must be new or hold this kind of rows, made with the same models (``check_models``);
-    a second process running into the same ``out`` at once is refused.
+    a second process running into the same ``out`` at once is refused. ``sweep``: the whole config
+    that ``cfg`` was narrowed from (``BenchmarkConfig.only``), saved beside the rows in its place so
+    that rerunning the saved config continues the whole sweep, not the last part run.
     """
     import yaml
 
@@ -557,9 +560,11 @@ def run_benchmark(cfg: BenchmarkConfig, progress: Progress | None = None) -> Pat
     with log.exclusive():
         check_models(cfg)
         out.mkdir(parents=True, exist_ok=True)
-        write_text_atomic(out / CONFIG_FILE, f"# the config of the last run that wrote these rows (paths relative "
-                                             f"to this folder; `sahorizon benchmark --config` reruns it)\n"
-                                             f"{yaml.safe_dump(cfg.to_dict(relative_to=out), sort_keys=False)}")
+        saved = cfg if sweep is None else sweep
+        write_text_atomic(out / CONFIG_FILE, f"# the config of the last run that wrote these rows, whole where that run "
+                                             f"was narrowed (paths relative to this folder; `sahorizon benchmark "
+                                             f"--config` reruns it)\n"
+                                             f"{yaml.safe_dump(saved.to_dict(relative_to=out), sort_keys=False)}")
         return _run_locked(cfg, out, log, progress)
 
 
