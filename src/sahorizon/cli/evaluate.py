@@ -11,9 +11,11 @@ from sahorizon.progress import ProgressBars
 
 
 def evaluate(
-    checkpoint: Annotated[Path, typer.Option(help="Policy checkpoint folder (model.safetensors + config.json).")],
     task: Annotated[str, typer.Option(help="Task: lift, can, square or tool_hang.")],
-    exec_horizon: Annotated[int, typer.Option(help="Fixed execution horizon T_a.")],
+    checkpoint: Annotated[Path | None, typer.Option(help="Policy checkpoint folder (model.safetensors + config.json).")] = None,
+    exec_horizon: Annotated[int | None, typer.Option(help="Fixed execution horizon T_a.")] = None,
+    remote: Annotated[str | None, typer.Option(help="Instead of --checkpoint and --exec-horizon: a `sahorizon serve` URL "
+                                                    "(ws://HOST:PORT) whose chunks and T_a drive the episodes.")] = None,
     episodes: Annotated[int, typer.Option(help="Test episodes.")] = 50,
     seed_start: Annotated[int, typer.Option(help="First test seed (demos use 0+, selection 200000+).")] = 100_000,
     workers: Annotated[int, typer.Option(help="Parallel worker processes.")] = 1,
@@ -25,14 +27,24 @@ def evaluate(
                                                   "<task>_ta<T_a>_<sampler>.jsonl); re-running resumes.")] = None,
     overwrite: Annotated[bool, typer.Option("--overwrite", help="Start OUT over if it holds rows of another "
                                             "evaluation or other weights (refused otherwise).")] = False,
+    max_steps: Annotated[int | None, typer.Option(help="Cut episodes at this many steps (default: the task's limit; "
+                                                       "for smoke runs).")] = None,
 ) -> None:
-    """Roll a policy out with a fixed horizon; one JSON line per episode, then a summary table."""
+    """Roll a policy out with a fixed horizon (or a served one); one JSON line per episode, then a summary table."""
     from sahorizon.evaluation.evaluate import EvalConfig
     from sahorizon.evaluation.evaluate import evaluate as run_eval
 
+    if remote is not None:
+        if checkpoint is not None or exec_horizon is not None or out is None:
+            raise typer.BadParameter("with --remote the server chooses policy and T_a: give --out, "
+                                     "not --checkpoint or --exec-horizon")
+        _remote(remote, task, episodes, seed_start, out, overwrite, max_steps)
+        return
+    if checkpoint is None or exec_horizon is None:
+        raise typer.BadParameter("give --checkpoint and --exec-horizon (or --remote URL)")
     try:
         cfg = EvalConfig(checkpoint, task, exec_horizon, episodes, seed_start, workers, threads, sampler,
-                         num_inference_steps)
+                         num_inference_steps, max_steps)
     except (KeyError, ValueError) as err:
         raise typer.BadParameter(str(err)) from None
     if out is None:
@@ -43,7 +55,25 @@ def evaluate(
     except (FileExistsError, FileNotFoundError, RuntimeError, ValueError) as err:
         typer.echo(f"error: {err}", err=True)
         raise typer.Exit(2) from None
-    s = summary
+    _table(summary, out)
+
+
+def _remote(url: str, task: str, episodes: int, seed_start: int, out: Path, overwrite: bool,
+            max_steps: int | None) -> None:
+    from sahorizon.serving.remote_eval import evaluate_remote
+    from sahorizon.serving.protocol import ServerError
+
+    try:
+        with ProgressBars() as bars:
+            summary, _ = evaluate_remote(url, task, list(range(seed_start, seed_start + episodes)), out, bars,
+                                         max_steps, overwrite)
+    except (ConnectionError, FileExistsError, ServerError, ValueError) as err:
+        typer.echo(f"error: {err}", err=True)
+        raise typer.Exit(2) from None
+    _table(summary, out)
+
+
+def _table(s, out: Path) -> None:
     typer.echo(f"results: {out}")
     typer.echo(f"{'episodes':>9} {'success':>8} {'95% CI':>13} {'length':>7} {'samplings':>9} {'T_a':>5} {'ms/chunk':>9} {'p95 ms':>7}")
     typer.echo(f"{s.episodes:>9} {s.success_rate:>8.2f} {f'[{s.ci95[0]:.2f}, {s.ci95[1]:.2f}]':>13} {s.mean_length:>7.1f} "

@@ -12,6 +12,7 @@ from sahorizon.cli import benchmark as benchmark_cmd
 from sahorizon.cli import collect as collect_cmd
 from sahorizon.cli import evaluate as evaluate_cmd
 from sahorizon.cli import report as report_cmd
+from sahorizon.cli import serve as serve_cmd
 from sahorizon.cli import train as train_cmd
 
 app = typer.Typer(
@@ -29,6 +30,7 @@ app.add_typer(attention_cmd.app, name="attention")
 app.command("calibrate")(benchmark_cmd.calibrate)
 app.command("benchmark")(benchmark_cmd.benchmark)
 app.command("report")(report_cmd.report)
+app.command("serve")(serve_cmd.serve)
 
 
 

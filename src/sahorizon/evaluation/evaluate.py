@@ -9,6 +9,7 @@ checkpoint-selection seeds that training uses (``SELECTION_SEED_START``).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -38,6 +39,7 @@ class EvalConfig:
     threads: int = 1  # torch threads per worker
     sampler: str | None = None  # None: the checkpoint's own (e.g. "ddim")
     num_inference_steps: int | None = None
+    max_steps: int | None = None  # None: the task's episode limit (shorter only for smoke runs)
 
     def __post_init__(self) -> None:
         from sahorizon.tasks import get_task
@@ -46,6 +48,8 @@ class EvalConfig:
         for name in ("exec_horizon", "episodes", "workers", "threads"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.max_steps is not None and self.max_steps < 1:
+            raise ValueError(f"max_steps must be >= 1, got {self.max_steps}")
         if self.seed_start < 0:
             raise ValueError(f"seed_start must be non-negative, got {self.seed_start}")
 
@@ -57,7 +61,9 @@ class EvalConfig:
         """What must match for two result rows to belong to the same evaluation."""
         return {"checkpoint": project_path(self.checkpoint), "checkpoint_id": model_id(self.checkpoint),
                 "task": self.task, "exec_horizon": self.exec_horizon, "sampler": self.sampler,
-                "num_inference_steps": self.num_inference_steps}
+                "num_inference_steps": self.num_inference_steps,
+                # only when set, so rows made before the option existed keep their identity
+                **({"max_steps": self.max_steps} if self.max_steps is not None else {})}
 
 
 @dataclass
@@ -124,7 +130,7 @@ def read_results(path: Path, identity: dict[str, Any] | None = None) -> list[Epi
 
 def eval_specs(cfg: EvalConfig, seeds: list[int]) -> list[EpisodeSpec]:
     base = EpisodeSpec(cfg.task, str(cfg.checkpoint), FixedSpec(cfg.exec_horizon),
-                       sampler=cfg.sampler, num_inference_steps=cfg.num_inference_steps)
+                       sampler=cfg.sampler, num_inference_steps=cfg.num_inference_steps, max_steps=cfg.max_steps)
     return [base.with_seed(s) for s in seeds]
 
 
@@ -136,9 +142,18 @@ def evaluate(cfg: EvalConfig, out: Path, progress: Progress | None = None,
     the same path) are refused, or with ``overwrite`` removed first. A second process writing the
     same ``out`` at once is refused. ``progress`` gets an ``eval`` event per finished episode.
     """
+    rows = resume_rows(out, cfg.identity(), list(cfg.seeds),
+                       lambda todo: run_specs(eval_specs(cfg, todo), cfg.workers, cfg.threads), progress, overwrite)
+    return summarize(rows), rows
+
+
+def resume_rows(out: Path, identity: dict[str, Any], seeds: list[int],
+                run: Callable[[list[int]], Iterable[EpisodeRow]], progress: Progress | None = None,
+                overwrite: bool = False) -> list[EpisodeRow]:
+    """The rows of ``seeds`` in ``out`` (sorted by seed), after ``run(missing seeds)`` made and appended
+    the missing ones as they finished, under ``out``'s lock (``evaluate``'s rules for ``out``)."""
     guard_output(out, ROWS, overwrite=overwrite)
     log = episode_log(out.parent, out.name)
-    identity = cfg.identity()
     with log.exclusive():
         try:
             done = read_results(out, identity)
@@ -147,15 +162,15 @@ def evaluate(cfg: EvalConfig, out: Path, progress: Progress | None = None,
                 raise
             log.remove()
             done = []
-        wanted = set(cfg.seeds)
+        wanted = set(seeds)
         rows = [r for r in done if r.seed in wanted]
         done_seeds = {r.seed for r in rows}
-        todo = [s for s in cfg.seeds if s not in done_seeds]
-        for row in run_specs(eval_specs(cfg, todo), cfg.workers, cfg.threads) if todo else iter(()):
+        todo = [s for s in seeds if s not in done_seeds]
+        for row in run(todo) if todo else iter(()):
             row.eval = identity
             log.append(row)
             rows.append(row)
             wins = sum(r.success for r in rows)
             emit(progress, "eval", len(rows), len(wanted), f"success {wins}/{len(rows)}", unit="ep")
     rows.sort(key=lambda r: r.seed)
-    return summarize(rows), rows
+    return rows

@@ -1,0 +1,161 @@
+"""The policy server on loopback with a real (tiny) Lift policy and forecaster: metadata, health,
+seeded chunks equal to in-process sampling, remote episodes equal to in-process ones, bad requests
+answered without disturbing a good client, start-up errors that name what is wrong."""
+
+import json
+import socket
+import urllib.request
+
+import numpy as np
+import pytest
+import torch
+from typer.testing import CliRunner
+from websockets.exceptions import ConnectionClosed
+from websockets.sync.client import connect
+
+from sahorizon.cli.main import app
+from sahorizon.envs.disturbance import make_env
+from sahorizon.evaluation.rollout import rollout
+from sahorizon.horizon import sa_rate
+from sahorizon.policies.checkpoint import load_policy
+from sahorizon.rules import FixedSpec, OracleSpec, SASpec
+from sahorizon.serving.client import PolicyClient
+from sahorizon.serving.protocol import ServerError
+from sahorizon.serving.remote import RemotePolicy, ServerHorizon
+from sahorizon.serving.server import ServeConfig, ServeError, running_server
+from sahorizon.serving.wire import pack, unpack
+
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def sa_rule(tiny_sa_run):
+    """SA with a C_att that ends the first chunk of an episode after about 3 actions, so T_a varies."""
+    checkpoint, forecaster = tiny_sa_run
+    policy, env = load_policy(checkpoint), make_env("lift")
+    obs = env.reset(100000)
+    history = {k: np.stack([obs[k]] * 2).astype(np.float32) for k in policy.spec.obs_keys}
+    chunk = policy.predict_chunk({k: v[None] for k, v in history.items()}, generator=torch.Generator().manual_seed(0))
+    att = SASpec(str(forecaster), 1.0).build().forecast(chunk[0].numpy().astype(np.float64), history)
+    return SASpec(str(forecaster), float(sa_rate(att, 0.5)[:3].sum()))
+
+
+@pytest.fixture(scope="module")
+def server(tiny_sa_run, sa_rule):
+    checkpoint, _ = tiny_sa_run
+    with running_server(ServeConfig(str(checkpoint), sa_rule, task="lift", port=0, max_message_bytes=1 << 16)) as url:
+        yield url
+
+
+def _zeros(meta):
+    return {k: np.zeros(s, np.float32) for k, s in meta["obs_shapes"].items()}
+
+
+def test_metadata_health_and_seeded_chunks(server, tiny_sa_run, sa_rule):
+    checkpoint, _ = tiny_sa_run
+    assert urllib.request.urlopen(server.replace("ws://", "http://") + "/healthz", timeout=10).read() == b"ok\n"
+    with PolicyClient(server) as client:
+        meta = client.metadata
+        assert meta["task"] == "lift" and meta["pred_horizon"] == 8 and meta["action_dim"] == 7
+        assert meta["obs_shapes"]["object"] == [2, 10] and meta["rule"] == sa_rule.to_dict()
+        assert set(meta["model_ids"]) == {"checkpoint", "forecaster"}
+        a, b = client.infer(_zeros(meta), seed=5), client.infer(_zeros(meta), seed=5)
+        assert np.array_equal(a["chunk"], b["chunk"]) and a["chunk"].shape == (8, 7) and 1 <= a["exec_horizon"] <= 8
+        assert len(a["info"]["forecast"]) == 8 and a["timing"]["total_ms"] >= a["timing"]["sample_ms"] > 0
+        # a generator's state travels: the chunk is the in-process one and the state comes back advanced
+        local = torch.Generator().manual_seed(11)
+        expected = load_policy(checkpoint).predict_chunk({k: v[None] for k, v in _zeros(meta).items()}, generator=local)
+        reply = client.infer(_zeros(meta), generator=torch.Generator().manual_seed(11).get_state().numpy())
+        assert np.array_equal(reply["chunk"], expected[0].numpy())
+        assert np.array_equal(reply["generator"], local.get_state().numpy())
+
+
+def test_a_remote_episode_is_the_in_process_episode(server, tiny_sa_run, sa_rule):
+    checkpoint, _ = tiny_sa_run
+    env = make_env("lift")
+    with PolicyClient(server) as client:
+        for seed in (100000, 100001):
+            remote = rollout(env, RemotePolicy(client), ServerHorizon(), seed, max_steps=40)
+            local = rollout(env, load_policy(checkpoint), sa_rule.build(seed), seed, max_steps=40)
+            horizons = [c.exec_horizon for c in remote.chunks]
+            assert horizons == [c.exec_horizon for c in local.chunks] and len(set(horizons)) > 1
+            assert (remote.success, remote.length) == (local.success, local.length)
+            assert [c.info["forecast"] for c in remote.chunks] == [c.info["forecast"] for c in local.chunks]
+            assert remote.chunks[0].info["server"]["round_trip_ms"] > 0
+
+
+def test_bad_requests_get_errors_and_the_connection_and_server_stay_up(server):
+    with PolicyClient(server) as client:
+        meta, good = client.metadata, _zeros(client.metadata)
+        ws = client._ws
+        bad = [b"\xc1", "a text frame", pack({"obs": {}}), pack({"type": "reset"}),
+               pack({"obs": {**good, "object": np.zeros((2, 9), np.float32)}}),
+               pack({"obs": {**good, "object": np.full((2, 10), np.nan, np.float32)}}),
+               pack({"obs": good, "generator": np.zeros(5056, np.uint8)}),
+               pack({"obs": good, "seed": 1, "generator": torch.Generator().get_state().numpy()})]
+        for message in bad:
+            ws.send(message)
+            reply = unpack(ws.recv(timeout=30))
+            assert reply["type"] == "error" and reply["error"], reply
+        assert client.infer(good, seed=1)["chunk"].shape == (8, 7)
+        with pytest.raises(ServerError, match="lacks"):
+            client.infer({"object": good["object"]})
+    # a message over the limit closes only its own connection (1009), another client is served
+    with connect(server, compression=None, proxy=None) as ws:
+        unpack(ws.recv(timeout=30))
+        ws.send(pack({"obs": {"object": np.zeros(1 << 15, np.float32)}}))
+        with pytest.raises(ConnectionClosed) as closed:
+            ws.recv(timeout=30)
+        assert closed.value.rcvd.code == 1009
+    # a client that leaves before its reply does not disturb the next one
+    with connect(server, compression=None, proxy=None) as ws:
+        unpack(ws.recv(timeout=30))
+        ws.send(pack({"type": "infer", "obs": good}))
+    with PolicyClient(server) as client:
+        assert client.infer(good, seed=2)["exec_horizon"] >= 1
+
+
+def test_start_up_errors_name_what_is_wrong(tiny_sa_run, tmp_path):
+    checkpoint, forecaster = tiny_sa_run
+    with pytest.raises(ServeError, match="nowhere: no such checkpoint"):
+        running_server(ServeConfig(str(tmp_path / "nowhere"), FixedSpec(4), port=0)).__enter__()
+    with pytest.raises(ServeError, match="not a can policy"):
+        running_server(ServeConfig(str(checkpoint), FixedSpec(4), task="can", port=0)).__enter__()
+    with pytest.raises(ServeError, match="rule 'fixed'.*the first chunk failed.*16 exceeds the chunk length 8"):
+        running_server(ServeConfig(str(checkpoint), FixedSpec(16), port=0)).__enter__()
+    with pytest.raises(ValueError, match="cannot be served"):
+        ServeConfig(str(checkpoint), OracleSpec(), port=0)
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        with pytest.raises(ServeError, match=f"127.0.0.1:{port} is in use"):
+            running_server(ServeConfig(str(checkpoint), FixedSpec(4), port=port)).__enter__()
+        r = runner.invoke(app, ["serve", "--checkpoint", str(checkpoint), "--exec-horizon", "4", "--port", str(port)])
+        assert r.exit_code == 2 and "is in use" in r.output and "Traceback" not in r.output
+    r = runner.invoke(app, ["serve", "--checkpoint", str(checkpoint), "--forecaster", str(forecaster)])
+    assert r.exit_code == 2 and "--c-att" in r.output
+
+
+def test_eval_remote_gives_the_in_process_eval(tiny_sa_run, tmp_path):
+    checkpoint, _ = tiny_sa_run
+    local = runner.invoke(app, ["eval", "--checkpoint", str(checkpoint), "--task", "lift", "--exec-horizon", "4",
+                                "--episodes", "2", "--max-steps", "60", "--out", str(tmp_path / "local.jsonl")])
+    assert local.exit_code == 0, local.output
+    with running_server(ServeConfig(str(checkpoint), FixedSpec(4), task="lift", port=0)) as url:
+        remote = runner.invoke(app, ["eval", "--remote", url, "--task", "lift", "--episodes", "2", "--max-steps", "60",
+                                     "--out", str(tmp_path / "remote.jsonl")])
+        assert remote.exit_code == 0, remote.output
+        again = runner.invoke(app, ["eval", "--remote", url, "--task", "lift", "--episodes", "2", "--max-steps", "60",
+                                    "--out", str(tmp_path / "remote.jsonl")])
+        assert again.exit_code == 0 and again.output.splitlines()[-1] == remote.output.splitlines()[-1]
+        wrong = runner.invoke(app, ["eval", "--remote", url, "--task", "can", "--out", str(tmp_path / "x.jsonl")])
+        assert wrong.exit_code == 2 and "serves a lift policy, not can" in wrong.output
+    rows = {name: [json.loads(line) for line in (tmp_path / f"{name}.jsonl").read_text().splitlines()]
+            for name in ("local", "remote")}
+    assert len(rows["remote"]) == 2
+    for a, b in zip(rows["local"], rows["remote"]):
+        assert (a["seed"], a["success"], a["length"], a["num_samplings"]) == \
+            (b["seed"], b["success"], b["length"], b["num_samplings"])
+    r = runner.invoke(app, ["eval", "--remote", "ws://127.0.0.1:9", "--task", "lift", "--out", str(tmp_path / "y.jsonl")])
+    assert r.exit_code == 2 and "cannot connect" in r.output
