@@ -159,3 +159,94 @@ def test_eval_remote_gives_the_in_process_eval(tiny_sa_run, tmp_path):
             (b["seed"], b["success"], b["length"], b["num_samplings"])
     r = runner.invoke(app, ["eval", "--remote", "ws://127.0.0.1:9", "--task", "lift", "--out", str(tmp_path / "y.jsonl")])
     assert r.exit_code == 2 and "cannot connect" in r.output
+
+
+def _abuse(url: str, rng: np.random.Generator, count: int, good: dict) -> tuple[int, int, int]:
+    """Send ``count`` generated bad messages; returns (error replies, closes, mutants that stayed valid
+    requests and got a chunk). Reconnects after a close."""
+    errors = closes = survived = 0
+    ws = connect(url, compression=None, proxy=None, max_size=None).__enter__()
+    unpack(ws.recv(timeout=30))
+    valid = pack({"type": "infer", "obs": good})
+    for i in range(count):
+        kind = i % 8
+        if kind == 0:  # random bytes
+            message = rng.bytes(int(rng.integers(0, 200)))
+        elif kind == 1:  # a valid request cut short or with flipped bytes
+            raw = bytearray(valid)
+            if rng.random() < 0.5:
+                raw = raw[:int(rng.integers(1, len(raw)))]
+            else:
+                for j in rng.integers(0, len(raw), 4):
+                    raw[j] ^= 0xFF
+            message = bytes(raw)
+        elif kind == 2:  # a wrong shape
+            key = str(rng.choice(sorted(good)))
+            message = pack({"obs": {**good, key: np.zeros((2, int(rng.integers(20, 40))), np.float32)}})
+        elif kind == 3:  # non-finite values
+            message = pack({"obs": {k: np.full(v.shape, rng.choice([np.nan, np.inf, -np.inf]), np.float32)
+                                    for k, v in good.items()}})
+        elif kind == 4:  # wrong types where arrays, ints and maps belong
+            message = pack(rng.choice([{"obs": [1, 2]}, {"obs": good, "seed": "x"}, {"obs": good, "id": {"a": 1}},
+                                       {"obs": {k: "text" for k in good}}, {"type": 7, "obs": good}]))
+        elif kind == 5:  # a dtype that must not be accepted
+            message = msgpack_packb({"obs": {k: {"__ndarray__": True, "dtype": "|O", "shape": [1], "data": b"\0" * 8}
+                                             for k in good}})
+        elif kind == 6:  # over the size limit
+            message = pack({"obs": {"object": np.zeros(1 << 15, np.float32)}})
+        else:  # a text frame
+            message = "{\"obs\": 1}"
+        ws.send(message)
+        try:
+            reply = unpack(ws.recv(timeout=30))
+            if kind == 1 and reply["type"] == "chunk":  # flipped bytes in the array data: still a request
+                assert reply["chunk"].shape == (8, 7)
+                survived += 1
+                continue
+            assert reply["type"] == "error", reply
+            errors += 1
+        except ConnectionClosed:
+            closes += 1
+            ws = connect(url, compression=None, proxy=None, max_size=None).__enter__()
+            unpack(ws.recv(timeout=30))
+    ws.close()
+    return errors, closes, survived
+
+
+def msgpack_packb(message):
+    import msgpack
+
+    return msgpack.packb(message, use_bin_type=True)
+
+
+def test_a_thousand_bad_messages_from_four_connections_leave_a_good_episode_unchanged(server, tiny_sa_run, sa_rule):
+    from concurrent.futures import ThreadPoolExecutor
+
+    checkpoint, _ = tiny_sa_run
+    env = make_env("lift")
+    with PolicyClient(server) as client:
+        good = _zeros(client.metadata)
+        with ThreadPoolExecutor(4) as pool:
+            abusers = [pool.submit(_abuse, server, np.random.default_rng(k), 250, good) for k in range(4)]
+            remote = rollout(env, RemotePolicy(client), ServerHorizon(), 100002, max_steps=40)
+            counts = [a.result(timeout=600) for a in abusers]
+    local = rollout(env, load_policy(checkpoint), sa_rule.build(100002), 100002, max_steps=40)
+    assert [c.exec_horizon for c in remote.chunks] == [c.exec_horizon for c in local.chunks]
+    assert (remote.success, remote.length) == (local.success, local.length)
+    assert sum(map(sum, counts)) == 1000 and all(c >= 31 for _, c, _ in counts)
+    assert sum(v for _, _, v in counts) < 60  # at most the flipped-byte mutants
+    with PolicyClient(server) as client:  # still up
+        assert client.infer(good, seed=3)["chunk"].shape == (8, 7)
+
+
+def test_eight_clients_at_once_each_get_their_own_seeded_chunks(server):
+    from concurrent.futures import ThreadPoolExecutor
+
+    def ask(seed: int) -> list[np.ndarray]:
+        with PolicyClient(server) as client:
+            return [client.infer(_zeros(client.metadata), seed=seed * 10 + i)["chunk"] for i in range(5)]
+
+    with ThreadPoolExecutor(8) as pool:
+        together = list(pool.map(ask, range(8)))
+    alone = [ask(seed) for seed in range(8)]
+    assert all(np.array_equal(a, b) for x, y in zip(together, alone) for a, b in zip(x, y))

@@ -181,32 +181,36 @@ class PolicyServer:
             return pack(reply)
         except (WireError, RequestError) as err:
             raise _BadMessage(pack(error_reply(request_id, str(err))), str(err)) from None
+        except Exception as err:  # the policy or rule failed on a well-formed request (e.g. absurd values)
+            text = f"internal error: {type(err).__name__}: {err}"
+            raise _Failed(pack(error_reply(request_id, text)), text) from err
 
     async def handle(self, connection: Any) -> None:
         """One connection: metadata, then a reply per message until the client leaves."""
         from websockets.exceptions import ConnectionClosed
 
-        peer, bad, first = connection.remote_address, 0, None
+        peer, bad, failed = connection.remote_address, 0, 0
         try:
             await connection.send(pack(self.metadata))
             async for data in connection:
                 try:
                     reply = await self.answer(data)
+                except _Failed as err:
+                    failed += 1
+                    if failed == 1:
+                        log.error("%s: request failed; later failures are counted", peer, exc_info=err.__cause__)
+                    reply = err.reply
                 except _BadMessage as err:
                     bad += 1
-                    if first is None:
-                        first = err.text
+                    if bad == 1:
                         log.warning("%s: bad request (%s); later ones are counted", peer, err.text)
                     reply = err.reply
-                except Exception as err:  # a policy or rule failure on a valid request: say so, keep serving
-                    log.exception("%s: request failed", peer)
-                    reply = pack(error_reply(None, f"internal error: {type(err).__name__}: {err}"))
                 await connection.send(reply)
         except ConnectionClosed:
             pass
         finally:
-            if bad:
-                log.warning("%s: %d bad request(s) on this connection", peer, bad)
+            if bad or failed:
+                log.warning("%s: %d bad and %d failed request(s) on this connection", peer, bad, failed)
 
     def close(self) -> None:
         self._sampler.shutdown(wait=True)
@@ -216,6 +220,10 @@ class _BadMessage(Exception):
     def __init__(self, reply: bytes, text: str):
         super().__init__(text)
         self.reply, self.text = reply, text
+
+
+class _Failed(_BadMessage):
+    pass
 
 
 def _version() -> str:
