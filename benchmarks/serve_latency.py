@@ -1,0 +1,145 @@
+"""Issue I: what the network costs. One run measures, on the same observation histories (Lift resets):
+
+- in process: ``predict_chunk`` + the rule's ``decide`` per chunk (batch 1, one torch thread);
+- one client: the round trip to ``sahorizon serve`` (started here as its own process on loopback),
+  the overhead = round trip − the server's sampling and rule time (encoding, the socket, the event
+  loop, the queue) and the transport = round trip − the server's whole time from arrival to decision;
+- eight clients at once (threads of this process, one connection each): latency and throughput,
+  with sampling serialised on the server.
+
+    .venv/bin/python benchmarks/serve_latency.py [--checkpoint artifacts/lift_policy] [--chunks 200]
+        [--forecaster artifacts/lift_forecaster --c-att 300] [--out results/serve_latency]
+
+Rows (one per chunk) go to OUT/rows.jsonl and the summary to OUT/summary.json, with the command.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _histories(task: str, count: int, obs_horizon: int, keys: list[str]) -> list[dict[str, np.ndarray]]:
+    from sahorizon.envs.disturbance import make_env
+
+    env, out = make_env(task), []
+    for seed in range(count):
+        obs = env.reset(400000 + seed)
+        out.append({k: np.stack([obs[k]] * obs_horizon).astype(np.float32) for k in keys})
+    return out
+
+
+def _stats(values: list[float]) -> dict[str, float]:
+    v = np.asarray(values)
+    return {"median": round(float(np.median(v)), 3), "p95": round(float(np.percentile(v, 95)), 3),
+            "mean": round(float(v.mean()), 3), "n": int(v.size)}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--checkpoint", default="artifacts/lift_policy")
+    ap.add_argument("--task", default="lift")
+    ap.add_argument("--forecaster", default=None, help="serve SA with this forecaster (default: fixed T_a 16)")
+    ap.add_argument("--c-att", type=float, default=None)
+    ap.add_argument("--chunks", type=int, default=200, help="chunks per mode")
+    ap.add_argument("--clients", type=int, default=8)
+    ap.add_argument("--out", default="results/serve_latency")
+    args = ap.parse_args()
+
+    import torch
+
+    from sahorizon.policies.checkpoint import load_policy
+    from sahorizon.rules import FixedSpec, SASpec
+    from sahorizon.serving.client import PolicyClient
+
+    torch.set_num_threads(1)
+    rule = SASpec(args.forecaster, args.c_att) if args.forecaster else FixedSpec(16)
+    policy = load_policy(args.checkpoint)
+    decide = rule.build(0).decide
+    histories = _histories(args.task, 20, policy.spec.obs_horizon, list(policy.spec.obs_keys))
+    rows = []
+    for i in range(args.chunks):  # in process
+        h = histories[i % len(histories)]
+        start = time.perf_counter()
+        chunk = policy.predict_chunk({k: v[None] for k, v in h.items()}, generator=torch.Generator().manual_seed(i))
+        decide(chunk[0].numpy().astype(np.float64), h)
+        rows.append({"mode": "in_process", "i": i, "ms": (time.perf_counter() - start) * 1e3})
+
+    port = _free_port()
+    command = [sys.executable, "-c", "from sahorizon.cli.main import main; main()", "serve", "--checkpoint",
+               args.checkpoint, "--task", args.task, "--port", str(port)]
+    command += ["--forecaster", args.forecaster, "--c-att", str(args.c_att)] if args.forecaster else ["--exec-horizon", "16"]
+    server = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 120
+        while True:
+            try:
+                urllib.request.urlopen(f"http://127.0.0.1:{port}/healthz", timeout=1)
+                break
+            except OSError:
+                if time.monotonic() > deadline or server.poll() is not None:
+                    raise SystemExit("the server did not come up")
+                time.sleep(0.2)
+        url = f"ws://127.0.0.1:{port}"
+
+        def ask(client: PolicyClient, mode: str, i: int) -> dict:
+            reply = client.infer(histories[i % len(histories)], seed=i)
+            t = reply["timing"]
+            return {"mode": mode, "i": i, "ms": reply["round_trip_ms"], "sample_ms": t["sample_ms"],
+                    "rule_ms": t["rule_ms"], "queue_ms": t["queue_ms"],
+                    "overhead_ms": reply["round_trip_ms"] - t["sample_ms"] - t["rule_ms"],
+                    "transport_ms": reply["round_trip_ms"] - t["total_ms"]}
+
+        with PolicyClient(url) as client:
+            ask(client, "warm-up", 0)
+            rows += [ask(client, "remote", i) for i in range(args.chunks)]
+
+        per_client = max(1, args.chunks // args.clients)
+
+        def one_client(c: int) -> list[dict]:
+            with PolicyClient(url) as client:
+                return [ask(client, f"remote_x{args.clients}", c * per_client + i) for i in range(per_client)]
+
+        start = time.perf_counter()
+        with ThreadPoolExecutor(args.clients) as pool:
+            for part in pool.map(one_client, range(args.clients)):
+                rows += part
+        wall = time.perf_counter() - start
+    finally:
+        server.terminate()
+        server.wait(30)
+
+    summary: dict = {"command": " ".join(["benchmarks/serve_latency.py", *sys.argv[1:]]),
+                     "checkpoint": args.checkpoint, "rule": rule.to_dict(), "machine": "2-core CPU, one torch thread"}
+    for mode in ("in_process", "remote", f"remote_x{args.clients}"):
+        mine = [r for r in rows if r["mode"] == mode]
+        summary[mode] = {"ms": _stats([r["ms"] for r in mine])}
+        if mode != "in_process":
+            summary[mode]["overhead_ms"] = _stats([r["overhead_ms"] for r in mine])
+            summary[mode]["queue_ms"] = _stats([r["queue_ms"] for r in mine])
+            summary[mode]["transport_ms"] = _stats([r["transport_ms"] for r in mine])
+    summary[f"remote_x{args.clients}"]["chunks_per_second"] = round(args.clients * per_client / wall, 2)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "rows.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
+    print(json.dumps(summary, indent=1))
+
+
+if __name__ == "__main__":
+    main()
