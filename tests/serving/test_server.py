@@ -250,3 +250,25 @@ def test_eight_clients_at_once_each_get_their_own_seeded_chunks(server):
         together = list(pool.map(ask, range(8)))
     alone = [ask(seed) for seed in range(8)]
     assert all(np.array_equal(a, b) for x, y in zip(together, alone) for a, b in zip(x, y))
+
+
+def test_driving_a_simulated_robot_sends_the_in_process_actions_late_or_not(server, tiny_sa_run, sa_rule):
+    from sahorizon.evaluation.rollout import episode_generator
+    from sahorizon.execution import ChunkExecutor
+    from sahorizon.serving.robot import SimRobot, drive
+
+    checkpoint, _ = tiny_sa_run
+    env = make_env("lift")
+    local = ChunkExecutor(load_policy(checkpoint), sa_rule.build(100003), episode_generator(100003))
+    obs, expected = env.reset(100003), []
+    for _ in range(30):
+        expected.append(local.act(obs))
+        obs = env.step(expected[-1]).obs
+    with PolicyClient(server) as client:
+        for hz in (None, 5000.0):  # 0.2 ms ticks: every tick that waits for a reply is late
+            robot = SimRobot(env, 100003)
+            executor = ChunkExecutor(RemotePolicy(client), ServerHorizon(), episode_generator(100003))
+            log = drive(robot, executor.act, 30, hz)
+            assert log.steps == 30 and np.array_equal(np.array(log.actions), np.array(expected))
+            if hz is not None:
+                assert log.late_ticks >= len(executor.records) and log.worst_overrun_ms > 0
