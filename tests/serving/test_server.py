@@ -272,3 +272,15 @@ def test_driving_a_simulated_robot_sends_the_in_process_actions_late_or_not(serv
             assert log.steps == 30 and np.array_equal(np.array(log.actions), np.array(expected))
             if hz is not None:
                 assert log.late_ticks >= len(executor.records) and log.worst_overrun_ms > 0
+
+
+def test_a_client_that_does_not_read_its_replies_does_not_hold_up_another(server):
+    with connect(server, compression=None, proxy=None) as slow:
+        meta = unpack(slow.recv(timeout=30))
+        request = pack({"type": "infer", "id": 0, "obs": _zeros(meta), "seed": 0})
+        for _ in range(40):
+            slow.send(request)
+        with PolicyClient(server) as other:  # served while the slow client's replies wait unread
+            assert other.infer(_zeros(meta), seed=1)["exec_horizon"] >= 1
+        replies = [unpack(slow.recv(timeout=60)) for _ in range(40)]
+    assert all(r["type"] == "chunk" and np.array_equal(r["chunk"], replies[0]["chunk"]) for r in replies)
