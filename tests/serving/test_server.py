@@ -284,3 +284,34 @@ def test_a_client_that_does_not_read_its_replies_does_not_hold_up_another(server
             assert other.infer(_zeros(meta), seed=1)["exec_horizon"] >= 1
         replies = [unpack(slow.recv(timeout=60)) for _ in range(40)]
     assert all(r["type"] == "chunk" and np.array_equal(r["chunk"], replies[0]["chunk"]) for r in replies)
+
+
+def test_sahorizon_serve_runs_as_its_own_process_and_stops_on_sigterm(tiny_sa_run):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    checkpoint, _ = tiny_sa_run
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    proc = subprocess.Popen([sys.executable, "-c", "from sahorizon.cli.main import main; main()", "serve",
+                             "--checkpoint", str(checkpoint), "--exec-horizon", "4", "--task", "lift", "--port", str(port)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while True:
+            try:
+                urllib.request.urlopen(f"http://127.0.0.1:{port}/healthz", timeout=1)
+                break
+            except OSError:
+                assert time.monotonic() < deadline and proc.poll() is None, proc.communicate()
+                time.sleep(0.2)
+        with PolicyClient(f"ws://127.0.0.1:{port}") as client:
+            assert client.infer(_zeros(client.metadata), seed=0)["exec_horizon"] == 4
+    finally:
+        os.kill(proc.pid, signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and f"on ws://127.0.0.1:{port}" in err and "stopped" in err, err

@@ -22,7 +22,7 @@ import http
 import logging
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,13 +32,15 @@ import numpy as np
 import torch
 
 from sahorizon.policies.base import TracedChunk
-from sahorizon.rules import RuleSpec, get_rule
+from sahorizon.rules import RuleSpec
 from sahorizon.serving.protocol import PROTOCOL_VERSION, InferRequest, RequestError, error_reply, parse_infer
 from sahorizon.serving.wire import WireError, pack, unpack
 
 log = logging.getLogger("sahorizon.serve")
 HEALTH_PATH = "/healthz"
-SERVABLE_CALIBRATIONS = ("none", "threshold")  # a matched rule copies a calibration run; the oracle reads a simulator
+# the rules a deployment can use: the oracle and near_far are evaluation bounds (they read the object's true
+# position), random is a control matched to another rule's calibration run
+SERVABLE_RULES = ("fixed", "sa", "dvac")
 
 
 class ServeError(RuntimeError):
@@ -60,9 +62,9 @@ class ServeConfig:
     def __post_init__(self) -> None:
         if not isinstance(self.rule, RuleSpec):
             raise TypeError(f"ServeConfig.rule must be a RuleSpec, got {type(self.rule).__name__}")
-        if get_rule(self.rule.name).calibration not in SERVABLE_CALIBRATIONS or self.rule.name in ("oracle", "near_far"):
-            raise ValueError(f"rule {self.rule.name!r} cannot be served: it reads the simulator or copies a "
-                             f"calibration run (serve fixed, sa or dvac)")
+        if self.rule.name not in SERVABLE_RULES:
+            raise ValueError(f"rule {self.rule.name!r} cannot be served: the oracle rules are evaluation bounds and "
+                             f"random a matched control (serve {', '.join(SERVABLE_RULES)})")
         if not 0 <= self.port <= 65535:
             raise ValueError(f"port must lie in [0, 65535], got {self.port}")
         for name in ("max_message_bytes", "threads"):
@@ -241,7 +243,8 @@ def _health(connection: Any, request: Any) -> Any:
     return None
 
 
-async def _listen(server: PolicyServer, ready: threading.Event | None, stop: asyncio.Event, bound: list) -> None:
+async def _listen(server: PolicyServer, stop: asyncio.Event, on_bound: Callable[[int], None]) -> None:
+    """Serve until ``stop`` is set; ``on_bound(port)`` once listening (port 0 picks a free one)."""
     from websockets.asyncio.server import serve
 
     cfg = server.cfg
@@ -252,29 +255,22 @@ async def _listen(server: PolicyServer, ready: threading.Event | None, stop: asy
         if err.errno == errno.EADDRINUSE:
             raise ServeError(f"{cfg.host}:{cfg.port} is in use by another process; choose another --port") from None
         raise ServeError(f"cannot listen on {cfg.host}:{cfg.port}: {err.strerror or err}") from None
-    bound.append(ws.sockets[0].getsockname()[1])
-    if ready is not None:
-        ready.set()
+    on_bound(ws.sockets[0].getsockname()[1])
     async with ws:
         await stop.wait()
 
 
-def serve_forever(cfg: ServeConfig, on_ready: Any = None) -> None:
-    """Load, warm up and serve until interrupted (Ctrl-C or SIGTERM end it cleanly)."""
+def serve_forever(cfg: ServeConfig, on_ready: Callable[[str, dict[str, Any]], None] | None = None) -> None:
+    """Load, warm up and serve until interrupted (Ctrl-C or SIGTERM end it cleanly); ``on_ready(url, metadata)``
+    once listening."""
     server = PolicyServer(cfg)
-    bound: list[int] = []
 
-    async def main() -> None:
-        stop = asyncio.Event()
-        task = asyncio.ensure_future(_listen(server, None, stop, bound))
-        while not bound and not task.done():
-            await asyncio.sleep(0.01)
-        if bound and on_ready is not None:
-            on_ready(f"ws://{cfg.host}:{bound[0]}", server.metadata)
-        await task
+    def bound(port: int) -> None:
+        if on_ready is not None:
+            on_ready(f"ws://{cfg.host}:{port}", server.metadata)
 
     try:
-        asyncio.run(main())
+        asyncio.run(_listen(server, asyncio.Event(), bound))
     finally:
         server.close()
 
@@ -288,7 +284,7 @@ def running_server(cfg: ServeConfig) -> Iterator[str]:
 
     def run() -> None:
         try:
-            loop.run_until_complete(_listen(server, ready, stop, bound))
+            loop.run_until_complete(_listen(server, stop, lambda port: (bound.append(port), ready.set())))
         except BaseException as err:  # reported to the caller below
             failed.append(err)
             ready.set()
