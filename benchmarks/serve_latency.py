@@ -21,7 +21,6 @@ import socket
 import subprocess
 import sys
 import time
-import urllib.request
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -65,7 +64,7 @@ def main() -> None:
 
     from sahorizon.policies.checkpoint import load_policy
     from sahorizon.rules import FixedSpec, SASpec
-    from sahorizon.serving.client import PolicyClient
+    from sahorizon.serving.client import PolicyClient, wait_for_server
 
     torch.set_num_threads(1)
     rule = SASpec(args.forecaster, args.c_att) if args.forecaster else FixedSpec(16)
@@ -86,15 +85,7 @@ def main() -> None:
     command += ["--forecaster", args.forecaster, "--c-att", str(args.c_att)] if args.forecaster else ["--exec-horizon", "16"]
     server = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
-        deadline = time.monotonic() + 120
-        while True:
-            try:
-                urllib.request.urlopen(f"http://127.0.0.1:{port}/healthz", timeout=1)
-                break
-            except OSError:
-                if time.monotonic() > deadline or server.poll() is not None:
-                    raise SystemExit("the server did not come up")
-                time.sleep(0.2)
+        wait_for_server(f"ws://127.0.0.1:{port}", alive=lambda: server.poll() is None)
         url = f"ws://127.0.0.1:{port}"
 
         def ask(client: PolicyClient, mode: str, i: int) -> dict:

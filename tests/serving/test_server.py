@@ -291,7 +291,8 @@ def test_sahorizon_serve_runs_as_its_own_process_and_stops_on_sigterm(tiny_sa_ru
     import signal
     import subprocess
     import sys
-    import time
+
+    from sahorizon.serving.client import wait_for_server
 
     checkpoint, _ = tiny_sa_run
     with socket.socket() as s:
@@ -301,14 +302,7 @@ def test_sahorizon_serve_runs_as_its_own_process_and_stops_on_sigterm(tiny_sa_ru
                              "--checkpoint", str(checkpoint), "--exec-horizon", "4", "--task", "lift", "--port", str(port)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        deadline = time.monotonic() + 120
-        while True:
-            try:
-                urllib.request.urlopen(f"http://127.0.0.1:{port}/healthz", timeout=1)
-                break
-            except OSError:
-                assert time.monotonic() < deadline and proc.poll() is None, proc.communicate()
-                time.sleep(0.2)
+        wait_for_server(f"ws://127.0.0.1:{port}", alive=lambda: proc.poll() is None)
         with PolicyClient(f"ws://127.0.0.1:{port}") as client:
             assert client.infer(_zeros(client.metadata), seed=0)["exec_horizon"] == 4
     finally:

@@ -14,7 +14,8 @@ One request at a time per client (replies come in order); open one client per th
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping
+import urllib.request
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
@@ -67,3 +68,21 @@ class PolicyClient:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def wait_for_server(url: str, timeout: float = 120.0, alive: Callable[[], bool] = lambda: True) -> None:
+    """Return once the server at ``ws://HOST:PORT`` answers its health route (it loads and warms up
+    first); ``TimeoutError`` after ``timeout`` s, ``ConnectionError`` as soon as ``alive()`` is false
+    (e.g. the server's process exited)."""
+    health = url.replace("ws://", "http://", 1).rstrip("/") + "/healthz"
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            urllib.request.urlopen(health, timeout=1).read()
+            return
+        except OSError:
+            if not alive():
+                raise ConnectionError(f"{url}: the server stopped before it answered") from None
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"{url}: no answer on {health} in {timeout:.0f} s") from None
+            time.sleep(0.2)
