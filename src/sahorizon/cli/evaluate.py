@@ -35,9 +35,11 @@ def evaluate(
     from sahorizon.evaluation.evaluate import evaluate as run_eval
 
     if remote is not None:
-        if checkpoint is not None or exec_horizon is not None or out is None:
-            raise typer.BadParameter("with --remote the server chooses policy and T_a: give --out, "
-                                     "not --checkpoint or --exec-horizon")
+        if checkpoint is not None or exec_horizon is not None or sampler is not None \
+                or num_inference_steps is not None or workers != 1 or out is None:
+            raise typer.BadParameter("with --remote the server chooses policy, sampler and T_a, one episode at a "
+                                     "time: give --out, not --checkpoint, --exec-horizon, --sampler, "
+                                     "--num-inference-steps or --workers")
         _remote(remote, task, episodes, seed_start, out, overwrite, max_steps)
         return
     if checkpoint is None or exec_horizon is None:
