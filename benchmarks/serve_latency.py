@@ -4,8 +4,8 @@
 - one client: the round trip to ``sahorizon serve`` (started here as its own process on loopback),
   the overhead = round trip − the server's sampling and rule time (encoding, the socket, the event
   loop, the queue) and the transport = round trip − the server's whole time from arrival to decision;
-- eight clients at once (threads of this process, one connection each): latency and throughput,
-  with sampling serialised on the server.
+- eight clients at once (threads of this process, one connection and one whole Lift episode each,
+  test seeds 100000+): latency, throughput and successes, with sampling serialised on the server.
 
     .venv/bin/python benchmarks/serve_latency.py [--checkpoint artifacts/lift_policy] [--chunks 200]
         [--forecaster artifacts/lift_forecaster --c-att 300] [--out results/serve_latency]
@@ -100,15 +100,26 @@ def main() -> None:
             ask(client, "warm-up", 0)
             rows += [ask(client, "remote", i) for i in range(args.chunks)]
 
-        per_client = max(1, args.chunks // args.clients)
+        def one_episode(c: int) -> list[dict]:  # a whole Lift episode per client, all at once
+            from sahorizon.envs.disturbance import make_env
+            from sahorizon.evaluation.rollout import rollout
+            from sahorizon.serving.remote import RemotePolicy, ServerHorizon
 
-        def one_client(c: int) -> list[dict]:
+            env = make_env(args.task)
             with PolicyClient(url) as client:
-                return [ask(client, f"remote_x{args.clients}", c * per_client + i) for i in range(per_client)]
+                result = rollout(env, RemotePolicy(client), ServerHorizon(), 100000 + c)
+            env.close()
+            return [{"mode": f"remote_x{args.clients}", "i": c * 1000 + k, "ms": ch.info["server"]["round_trip_ms"],
+                     "sample_ms": ch.info["server"]["sample_ms"], "rule_ms": ch.info["server"]["rule_ms"],
+                     "queue_ms": ch.info["server"]["queue_ms"],
+                     "overhead_ms": ch.info["server"]["round_trip_ms"] - ch.info["server"]["sample_ms"]
+                     - ch.info["server"]["rule_ms"],
+                     "transport_ms": ch.info["server"]["round_trip_ms"] - ch.info["server"]["total_ms"],
+                     "success": result.success} for k, ch in enumerate(result.chunks)]
 
         start = time.perf_counter()
         with ThreadPoolExecutor(args.clients) as pool:
-            for part in pool.map(one_client, range(args.clients)):
+            for part in pool.map(one_episode, range(args.clients)):
                 rows += part
         wall = time.perf_counter() - start
     finally:
@@ -124,7 +135,11 @@ def main() -> None:
             summary[mode]["overhead_ms"] = _stats([r["overhead_ms"] for r in mine])
             summary[mode]["queue_ms"] = _stats([r["queue_ms"] for r in mine])
             summary[mode]["transport_ms"] = _stats([r["transport_ms"] for r in mine])
-    summary[f"remote_x{args.clients}"]["chunks_per_second"] = round(args.clients * per_client / wall, 2)
+    many = [r for r in rows if r["mode"] == f"remote_x{args.clients}"]
+    summary[f"remote_x{args.clients}"]["chunks_per_second"] = round(len(many) / wall, 2)
+    summary[f"remote_x{args.clients}"]["episodes"] = args.clients
+    summary[f"remote_x{args.clients}"]["successes"] = len({r["i"] // 1000 for r in many if r["success"]})
+    summary[f"remote_x{args.clients}"]["wall_s"] = round(wall, 1)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "rows.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
