@@ -5,6 +5,7 @@ answered without disturbing a good client, start-up errors that name what is wro
 import json
 import socket
 import urllib.request
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -123,6 +124,9 @@ def test_start_up_errors_name_what_is_wrong(tiny_sa_run, tmp_path):
         running_server(ServeConfig(str(checkpoint), FixedSpec(4), task="can", port=0)).__enter__()
     with pytest.raises(ServeError, match="rule 'fixed'.*the first chunk failed.*16 exceeds the chunk length 8"):
         running_server(ServeConfig(str(checkpoint), FixedSpec(16), port=0)).__enter__()
+    shipped = Path(__file__).resolve().parents[2] / "artifacts" / "lift_forecaster"  # T_H 32, the policy's is 8
+    with pytest.raises(ServeError, match="forecaster .*lift_forecaster.*the first chunk failed.*shape"):
+        running_server(ServeConfig(str(checkpoint), SASpec(str(shipped), 50.0), port=0)).__enter__()
     with pytest.raises(ValueError, match="cannot be served"):
         ServeConfig(str(checkpoint), OracleSpec(), port=0)
     with socket.socket() as taken:
