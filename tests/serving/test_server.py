@@ -313,3 +313,17 @@ def test_sahorizon_serve_runs_as_its_own_process_and_stops_on_sigterm(tiny_sa_ru
         os.kill(proc.pid, signal.SIGTERM)
         _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130 and f"on ws://127.0.0.1:{port}" in err and "stopped" in err, err
+
+
+@pytest.mark.parametrize("steps", [1, 3])
+def test_a_consistency_policy_is_served_unchanged(steps):
+    """Issue H's CP through the server: the shipped Lift student's CP-1 / CP-3 chunk is the in-process one."""
+    student = Path(__file__).resolve().parents[2] / "artifacts" / "lift_cp"
+    cfg = ServeConfig(str(student), FixedSpec(16), task="lift", port=0, sampler="cp", num_inference_steps=steps)
+    with running_server(cfg) as url, PolicyClient(url) as client:
+        assert client.metadata["policy"] == "ConsistencyPolicy"
+        obs = _zeros(client.metadata)
+        reply = client.infer(obs, generator=torch.Generator().manual_seed(4).get_state().numpy())
+    local = load_policy(student).predict_chunk({k: v[None] for k, v in obs.items()}, generator=torch.Generator().manual_seed(4),
+                                               sampler="cp", num_inference_steps=steps)
+    assert np.array_equal(reply["chunk"], local[0].numpy()) and reply["exec_horizon"] == 16
