@@ -327,3 +327,18 @@ def test_a_consistency_policy_is_served_unchanged(steps):
     local = load_policy(student).predict_chunk({k: v[None] for k, v in obs.items()}, generator=torch.Generator().manual_seed(4),
                                                sampler="cp", num_inference_steps=steps)
     assert np.array_equal(reply["chunk"], local[0].numpy()) and reply["exec_horizon"] == 16
+
+
+def test_the_inpaint_coherence_option_travels_and_select_is_refused(server, tiny_sa_run, sa_rule):
+    from sahorizon.coherence import CoherenceConfig
+
+    checkpoint, _ = tiny_sa_run
+    env, tie = make_env("lift"), CoherenceConfig("inpaint", steps=2, until=0.5)
+    with PolicyClient(server) as client:
+        remote = rollout(env, RemotePolicy(client), ServerHorizon(), 100004, max_steps=30, coherence=tie)
+        with pytest.raises(TypeError, match="one chunk per request"):
+            rollout(env, RemotePolicy(client), ServerHorizon(), 100004, max_steps=30,
+                    coherence=CoherenceConfig("select", samples=3))
+    local = rollout(env, load_policy(checkpoint), sa_rule.build(100004), 100004, max_steps=30, coherence=tie)
+    assert [c.exec_horizon for c in remote.chunks] == [c.exec_horizon for c in local.chunks]
+    assert [c.jump for c in remote.chunks] == [c.jump for c in local.chunks] and len(remote.chunks) > 2
