@@ -7,7 +7,7 @@ forecaster (``tests/fixtures/golden_forecaster``, T_H 32, d_model 16, made with
 jumping cube, two test seeds of 60 steps. Success, length, every chunk's start step and T_a, and
 each calibration's tries must come out the same.
 
-Across processor types the policy's float32 outputs differ in their last bits (the golden run was
+Across processor types the policy's float32 outputs differ in their last bits (the golden run
 was made on another machine; on this AMD EPYC with AVX2, C_att comes out 17.984752 instead of 17.984764). So C_att
 is compared to a relative 1e-5, the T_a of every try exactly, and the fixed and SA episodes exactly.
 The random rule's episodes are not compared: its draws are seeded by the chunk's bytes
