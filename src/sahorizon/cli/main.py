@@ -33,7 +33,6 @@ app.command("report")(report_cmd.report)
 app.command("serve")(serve_cmd.serve)
 
 
-
 def _terminate_as_interrupt(signum: int, frame: FrameType | None) -> None:
     """A SIGTERM (``kill``, a job manager's stop) ends a command as Ctrl-C does: training saves its state,
     a benchmark keeps its finished episodes and releases its lock. It goes through the current SIGINT
