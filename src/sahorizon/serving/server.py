@@ -129,7 +129,8 @@ class PolicyServer:
         zeros = {k: np.zeros(s, np.float32) for k, s in self.obs_shapes.items()}
         try:
             self._sampler.submit(self.infer, InferRequest(zeros, seed=0), time.perf_counter()).result()
-        except (KeyError, ValueError, RuntimeError) as err:
+        except (KeyError, TypeError, ValueError, RuntimeError) as err:
+            self._sampler.shutdown(wait=True)
             raise ServeError(f"{self.cfg.checkpoint} with rule {self.cfg.rule.name!r} "
                              f"({', '.join(f'{k} {v}' for k, v in self.cfg.rule.model_paths().items()) or 'no models'})"
                              f": the first chunk failed ({type(err).__name__}: {err})") from None
