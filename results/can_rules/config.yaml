@@ -1,4 +1,4 @@
-# the config of the last run that wrote these rows (paths relative to this folder; `sahorizon benchmark --config` reruns it)
+# the config of the last run that wrote these rows, whole where that run was narrowed (paths relative to this folder; `sahorizon benchmark --config` reruns it)
 out: .
 target_avg_horizon: 16
 episodes: 100
@@ -38,7 +38,7 @@ headline:
   disturbances:
   - moving
   - jumping
-workers: 1
+workers: 2
 threads: 1
 max_steps: null
 disturbances:
