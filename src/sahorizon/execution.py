@@ -85,9 +85,7 @@ class ChunkExecutor:
         sampled = time.perf_counter()
         decision = self.rule.decide(chunk, history, trace)
         decided = time.perf_counter()
-        t_a = int(decision.exec_horizon)
-        if not 1 <= t_a <= len(chunk):
-            raise ValueError(f"horizon rule returned T_a={t_a}, outside [1, {len(chunk)}]")
+        t_a = decision.checked(len(chunk))
         self._queue.extend(chunk[:t_a])
         gap = disagreement(self._remainder, chunk)
         self._remainder = chunk[t_a:]

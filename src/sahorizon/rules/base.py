@@ -46,6 +46,14 @@ class HorizonDecision:
     exec_horizon: int  # T_a: how many actions of the chunk to execute
     info: Mapping[str, Any] = field(default_factory=dict)  # e.g. the SA forecast, for the chunk records
 
+    def checked(self, chunk_length: int) -> int:
+        """T_a as an int, or ``ValueError`` when it lies outside ``[1, chunk_length]`` (the executor and the
+        server both execute only what a chunk holds)."""
+        t_a = int(self.exec_horizon)
+        if not 1 <= t_a <= chunk_length:
+            raise ValueError(f"horizon rule returned T_a={t_a}, outside [1, {chunk_length}]")
+        return t_a
+
 
 class HorizonRule(Protocol):
     """Chooses T_a for a freshly sampled chunk. Holds no per-episode state."""

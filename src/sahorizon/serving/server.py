@@ -162,10 +162,8 @@ class PolicyServer:
         sampled = time.perf_counter()
         decision = self.rule.decide(chunk.astype(np.float64), history, trace)
         decided = time.perf_counter()
-        if not 1 <= decision.exec_horizon <= len(chunk):
-            raise ValueError(f"the rule chose T_a {decision.exec_horizon}, outside [1, {len(chunk)}]")
         reply = {"type": "chunk", "id": request.id, "chunk": chunk.astype(np.float32),
-                 "exec_horizon": int(decision.exec_horizon), "info": dict(decision.info),
+                 "exec_horizon": decision.checked(len(chunk)), "info": dict(decision.info),
                  "timing": {"queue_ms": (started - received) * 1e3, "sample_ms": (sampled - started) * 1e3,
                             "rule_ms": (decided - sampled) * 1e3, "total_ms": (decided - received) * 1e3}}
         if request.generator is not None:
