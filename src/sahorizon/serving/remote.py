@@ -51,8 +51,9 @@ class RemotePolicy:
         chunk = torch.from_numpy(np.array(reply["chunk"], dtype=np.float32))[None]  # (1, T_H, 7)
         if not trace:
             return chunk
+        server = {**reply.get("timing", {}), "round_trip_ms": reply["round_trip_ms"]}  # ms
         info = {"exec_horizon": reply["exec_horizon"], "rule_info": reply.get("info", {}),
-                "timing": reply.get("timing", {}), "round_trip_ms": reply["round_trip_ms"]}
+                "server": {k: round(float(v), 3) for k, v in server.items()}}
         empty = np.zeros((0, 1, *chunk.shape[1:]))  # (0, 1, T_H, 7): the estimates stay on the server
         return TracedChunk(chunk, SamplingTrace(empty, info))
 
@@ -66,7 +67,5 @@ class ServerHorizon:
                trace: SamplingTrace | None = None) -> HorizonDecision:
         if trace is None or "exec_horizon" not in trace.info:
             raise TypeError("ServerHorizon reads the T_a a RemotePolicy's reply carries; use it with a RemotePolicy")
-        timing = dict(trace.info.get("timing", {}), round_trip_ms=trace.info.get("round_trip_ms"))
-        info = dict(trace.info.get("rule_info", {}))
-        info["server"] = {k: round(float(v), 3) for k, v in timing.items() if v is not None}
+        info = {**trace.info.get("rule_info", {}), "server": trace.info.get("server", {})}
         return HorizonDecision(int(trace.info["exec_horizon"]), info)
