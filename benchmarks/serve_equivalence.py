@@ -11,8 +11,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import socket
-import subprocess
 import sys
 from pathlib import Path
 
@@ -35,27 +33,16 @@ def main() -> None:
     from sahorizon.evaluation.rollout import rollout
     from sahorizon.policies.checkpoint import load_policy
     from sahorizon.rules import SASpec
-    from sahorizon.serving.client import wait_for_server
+    from sahorizon.serving.client import serve_process
     from sahorizon.serving.remote_eval import evaluate_remote
 
     torch.set_num_threads(1)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     seeds = list(range(args.seed_start, args.seed_start + args.episodes))
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    server = subprocess.Popen([sys.executable, "-c", "from sahorizon.cli.main import main; main()", "serve",
-                               "--checkpoint", args.checkpoint, "--forecaster", args.forecaster, "--c-att",
-                               repr(args.c_att), "--task", "lift", "--port", str(port)],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        url = f"ws://127.0.0.1:{port}"
-        wait_for_server(url, alive=lambda: server.poll() is None)
+    with serve_process("--checkpoint", args.checkpoint, "--forecaster", args.forecaster, "--c-att", repr(args.c_att),
+                       "--task", "lift") as url:
         _, remote = evaluate_remote(url, "lift", seeds, out / "remote.jsonl")
-    finally:
-        server.terminate()
-        server.wait(30)
     policy, rule, env = load_policy(args.checkpoint), SASpec(args.forecaster, args.c_att), make_env("lift")
     rows = []
     for row in remote:

@@ -17,20 +17,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import socket
-import subprocess
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _histories(task: str, count: int, obs_horizon: int, keys: list[str]) -> list[dict[str, np.ndarray]]:
@@ -41,6 +33,13 @@ def _histories(task: str, count: int, obs_horizon: int, keys: list[str]) -> list
         obs = env.reset(400000 + seed)
         out.append({k: np.stack([obs[k]] * obs_horizon).astype(np.float32) for k in keys})
     return out
+
+
+def _row(mode: str, i: int, t: dict) -> dict:
+    """One remote chunk's row from the server's timing plus the round trip (ms)."""
+    return {"mode": mode, "i": i, "ms": t["round_trip_ms"], "sample_ms": t["sample_ms"], "rule_ms": t["rule_ms"],
+            "queue_ms": t["queue_ms"], "overhead_ms": t["round_trip_ms"] - t["sample_ms"] - t["rule_ms"],
+            "transport_ms": t["round_trip_ms"] - t["total_ms"]}
 
 
 def _stats(values: list[float]) -> dict[str, float]:
@@ -64,7 +63,7 @@ def main() -> None:
 
     from sahorizon.policies.checkpoint import load_policy
     from sahorizon.rules import FixedSpec, SASpec
-    from sahorizon.serving.client import PolicyClient, wait_for_server
+    from sahorizon.serving.client import PolicyClient, serve_process
 
     torch.set_num_threads(1)
     rule = SASpec(args.forecaster, args.c_att) if args.forecaster else FixedSpec(16)
@@ -79,22 +78,12 @@ def main() -> None:
         decide(chunk[0].numpy().astype(np.float64), h)
         rows.append({"mode": "in_process", "i": i, "ms": (time.perf_counter() - start) * 1e3})
 
-    port = _free_port()
-    command = [sys.executable, "-c", "from sahorizon.cli.main import main; main()", "serve", "--checkpoint",
-               args.checkpoint, "--task", args.task, "--port", str(port)]
-    command += ["--forecaster", args.forecaster, "--c-att", str(args.c_att)] if args.forecaster else ["--exec-horizon", "16"]
-    server = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        wait_for_server(f"ws://127.0.0.1:{port}", alive=lambda: server.poll() is None)
-        url = f"ws://127.0.0.1:{port}"
-
+    rule_args = ["--forecaster", args.forecaster, "--c-att", repr(args.c_att)] if args.forecaster \
+        else ["--exec-horizon", "16"]
+    with serve_process("--checkpoint", args.checkpoint, "--task", args.task, *rule_args) as url:
         def ask(client: PolicyClient, mode: str, i: int) -> dict:
             reply = client.infer(histories[i % len(histories)], seed=i)
-            t = reply["timing"]
-            return {"mode": mode, "i": i, "ms": reply["round_trip_ms"], "sample_ms": t["sample_ms"],
-                    "rule_ms": t["rule_ms"], "queue_ms": t["queue_ms"],
-                    "overhead_ms": reply["round_trip_ms"] - t["sample_ms"] - t["rule_ms"],
-                    "transport_ms": reply["round_trip_ms"] - t["total_ms"]}
+            return _row(mode, i, {**reply["timing"], "round_trip_ms": reply["round_trip_ms"]})
 
         with PolicyClient(url) as client:
             ask(client, "warm-up", 0)
@@ -109,22 +98,14 @@ def main() -> None:
             with PolicyClient(url) as client:
                 result = rollout(env, RemotePolicy(client), ServerHorizon(), 100000 + c)
             env.close()
-            return [{"mode": f"remote_x{args.clients}", "i": c * 1000 + k, "ms": ch.info["server"]["round_trip_ms"],
-                     "sample_ms": ch.info["server"]["sample_ms"], "rule_ms": ch.info["server"]["rule_ms"],
-                     "queue_ms": ch.info["server"]["queue_ms"],
-                     "overhead_ms": ch.info["server"]["round_trip_ms"] - ch.info["server"]["sample_ms"]
-                     - ch.info["server"]["rule_ms"],
-                     "transport_ms": ch.info["server"]["round_trip_ms"] - ch.info["server"]["total_ms"],
-                     "success": result.success} for k, ch in enumerate(result.chunks)]
+            return [{**_row(f"remote_x{args.clients}", c * 1000 + k, ch.info["server"]), "success": result.success}
+                    for k, ch in enumerate(result.chunks)]
 
         start = time.perf_counter()
         with ThreadPoolExecutor(args.clients) as pool:
             for part in pool.map(one_episode, range(args.clients)):
                 rows += part
         wall = time.perf_counter() - start
-    finally:
-        server.terminate()
-        server.wait(30)
 
     summary: dict = {"command": " ".join(["benchmarks/serve_latency.py", *sys.argv[1:]]),
                      "checkpoint": args.checkpoint, "rule": rule.to_dict(), "machine": "2-core CPU, one torch thread"}

@@ -342,3 +342,13 @@ def test_the_inpaint_coherence_option_travels_and_select_is_refused(server, tiny
     local = rollout(env, load_policy(checkpoint), sa_rule.build(100004), 100004, max_steps=30, coherence=tie)
     assert [c.exec_horizon for c in remote.chunks] == [c.exec_horizon for c in local.chunks]
     assert [c.jump for c in remote.chunks] == [c.jump for c in local.chunks] and len(remote.chunks) > 2
+
+
+def test_serve_process_starts_a_server_for_the_block_and_ends_it(tiny_sa_run):
+    from sahorizon.serving.client import serve_process
+
+    checkpoint, _ = tiny_sa_run
+    with serve_process("--checkpoint", str(checkpoint), "--exec-horizon", "2") as url, PolicyClient(url) as client:
+        assert client.infer(_zeros(client.metadata), seed=0)["exec_horizon"] == 2
+    with pytest.raises(OSError):
+        urllib.request.urlopen(url.replace("ws://", "http://") + "/healthz", timeout=2)

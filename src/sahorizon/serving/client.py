@@ -13,9 +13,13 @@ One request at a time per client (replies come in order); open one client per th
 
 from __future__ import annotations
 
+import contextlib
+import socket
+import subprocess
+import sys
 import time
 import urllib.request
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from typing import Any
 
 import numpy as np
@@ -86,3 +90,22 @@ def wait_for_server(url: str, timeout: float = 120.0, alive: Callable[[], bool] 
             if time.monotonic() > deadline:
                 raise TimeoutError(f"{url}: no answer on {health} in {timeout:.0f} s") from None
             time.sleep(0.2)
+
+
+@contextlib.contextmanager
+def serve_process(*serve_args: str, host: str = "127.0.0.1", timeout: float = 120.0) -> Iterator[str]:
+    """``sahorizon serve SERVE_ARGS`` on a free port of ``host`` as its own process, for as long as the
+    block runs; yields its URL once it answers, and ends it with SIGTERM (benchmarks, scripts)."""
+    with socket.socket() as s:
+        s.bind((host, 0))
+        port = s.getsockname()[1]
+    command = [sys.executable, "-c", "from sahorizon.cli.main import main; main()", "serve", *serve_args,
+               "--host", host, "--port", str(port)]
+    server = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        url = f"ws://{host}:{port}"
+        wait_for_server(url, timeout, alive=lambda: server.poll() is None)
+        yield url
+    finally:
+        server.terminate()
+        server.wait(30)
