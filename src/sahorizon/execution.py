@@ -29,8 +29,10 @@ from sahorizon.rules.base import HorizonRule
 class ChunkRecord:
     step: int  # control step t at which the chunk was sampled
     exec_horizon: int  # T_a chosen for it
-    sample_seconds: float  # wall time of predict_chunk
-    rule_seconds: float  # wall time of the horizon rule
+    # None only in a finished calibration's stored rows, whose timings no report reads
+    # (benchmarks/compact_results.py --drop-info)
+    sample_seconds: float | None  # wall time of predict_chunk
+    rule_seconds: float | None  # wall time of the horizon rule
     info: Mapping[str, Any] = field(default_factory=dict)
     # vs the previous chunk's remainder (coherence.disagreement); None for the first chunk
     jump: float | None = None  # m, first position
