@@ -38,7 +38,7 @@ headline:
   disturbances:
   - moving
   - jumping
-workers: 2
+workers: 1
 threads: 1
 max_steps: null
 disturbances:
