@@ -1,4 +1,4 @@
-"""``sahorizon collect`` and ``sahorizon inspect``."""
+"""``sahorizon collect``, ``sahorizon render-images`` and ``sahorizon inspect``."""
 
 from __future__ import annotations
 
@@ -49,15 +49,53 @@ def collect(
         raise typer.Exit(1)
 
 
+def render_images(
+    source: Annotated[Path, typer.Argument(help="Low-dim demonstration file (robomimic layout) whose states are "
+                                                "replayed.")],
+    out: Annotated[Path, typer.Option(help="Output HDF5 file: the same demos with obs/<camera>_image frames. "
+                                           "An existing one is resumed.")],
+    camera: Annotated[list[str] | None, typer.Option(help="robosuite camera to render (repeat the option); "
+                                                          "default agentview and robot0_eye_in_hand.")] = None,
+    size: Annotated[int, typer.Option(help="Frame height and width in pixels (robomimic's image datasets: 84).")] = 84,
+) -> None:
+    """Render camera frames for existing demonstrations by replaying their states (as robomimic's
+    dataset_states_to_obs does): same demos, same split, plus obs/<camera>_image (uint8, row 0 on top).
+    Needs MUJOCO_GL=egl (or osmesa) without a display."""
+    from sahorizon.data.hdf5 import DemoFileError
+    from sahorizon.data.images import render_demos
+
+    if size < 8:
+        raise typer.BadParameter(f"--size must be at least 8 pixels, got {size}")
+    cameras = tuple(camera or ("agentview", "robot0_eye_in_hand"))
+    try:
+        with ProgressBars() as bars:
+            summary = render_demos(source, out, cameras, size, bars)
+    except (OSError, ValueError, DemoFileError) as err:
+        typer.echo(f"error: {err}", err=True)
+        raise typer.Exit(2) from None
+    rate = f", {summary.frames / summary.seconds:.1f} frames/s" if summary.frames else ""
+    typer.echo(f"{summary.path}: {summary.demos} demos ({summary.rendered} rendered now: {summary.frames} frames "
+               f"in {summary.seconds:.0f} s{rate})")
+
+
 def inspect(
     path: Annotated[Path, typer.Argument(help="HDF5 demonstration file.")],
     all_problems: Annotated[bool, typer.Option("--all", help="List every problem, not only the first.")] = False,
+    check_frames: Annotated[int, typer.Option(help="Image files: render this many seeded (demo, step) states "
+                                                   "again and compare them with the stored frames (0: skip).")] = 0,
 ) -> None:
     """Validate a demonstration file as training does and print a summary (demos, lengths, keys,
     action ranges); exits 2 with the first problem (every problem with --all)."""
-    from sahorizon.data.hdf5 import problems, summarize
+    from sahorizon.data.hdf5 import DemoFileError, problems, stored_image_keys, summarize
+    from sahorizon.data.images import check_frames as rerender
+    from sahorizon.tasks import LOW_DIM_KEYS
 
-    found = problems(path)
+    found = problems(path, (*LOW_DIM_KEYS, *stored_image_keys(path)))  # frames are checked too where there are any
+    if not found and check_frames > 0:
+        try:
+            found = rerender(path, check_frames)
+        except DemoFileError as err:
+            found = [str(err)]
     if found:
         for line in found if all_problems else found[:1]:
             typer.echo(f"error: {line}", err=True)
@@ -65,3 +103,5 @@ def inspect(
             typer.echo(f"({len(found) - 1} more; --all lists them)", err=True)
         raise typer.Exit(2)
     typer.echo(summarize(path))
+    if check_frames > 0:
+        typer.echo(f"  frames: {check_frames} re-rendered states match their stored frames")

@@ -23,6 +23,7 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 app.command("collect")(collect_cmd.collect)
+app.command("render-images")(collect_cmd.render_images)
 app.command("inspect")(collect_cmd.inspect)
 app.add_typer(train_cmd.app, name="train")
 app.command("eval")(evaluate_cmd.evaluate)

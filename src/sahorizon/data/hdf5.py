@@ -34,6 +34,7 @@ import numpy as np
 from sahorizon.tasks import ENV_NAME_TO_TASK, LOW_DIM_KEYS, TASKS, get_task
 
 ACTION_DIM = 7  # OSC pose: pos(3), axis-angle(3), gripper(1)
+IMAGE_SUFFIX = "_image"  # robomimic's key of a camera's frames: obs/<camera>_image
 _DEMO_RE = re.compile(r"^demo_(\d+)$")
 
 
@@ -171,12 +172,20 @@ class DemoWriter:
         data = self._open_data()
         return [int(data[n].attrs["seed"]) for n in self.demo_names if "seed" in data[n].attrs]
 
-    def append(self, episode: Episode) -> str:
-        """Write ``episode`` as ``demo_<max index + 1>`` and flush; returns the demo name."""
+    @property
+    def env_args(self) -> dict[str, Any]:
+        """The file's ``env_args`` (those given, or those it already held)."""
+        return _parse_env_args(self._open_data().attrs["env_args"], self._path)
+
+    def append(self, episode: Episode, name: str | None = None) -> str:
+        """Write ``episode`` as ``name`` (default ``demo_<max index + 1>``) and flush; returns the
+        demo name."""
         data = self._open_data()
         names = self.demo_names
-        index = (_demo_index(names[-1]) + 1) if names else 0
-        name = f"demo_{index}"
+        if name is None:
+            name = f"demo_{(_demo_index(names[-1]) + 1) if names else 0}"
+        elif not _DEMO_RE.match(name) or name in data:
+            raise ValueError(f"{self._path}: cannot add demo {name!r} (a name demo_<n> not in the file)")
         group = data.create_group(name)
         try:
             for key, arr in episode.obs.items():
@@ -360,10 +369,16 @@ class DemoFile:
         for key in self._obs_keys:
             if obs is None or key not in obs:
                 available = ", ".join(obs.keys()) if obs is not None else "no obs group"
+                if key.endswith(IMAGE_SUFFIX) and not any(k.endswith(IMAGE_SUFFIX) for k in (obs or {})):
+                    raise self._fail(f"{where}/obs/{key}", f"missing: a low-dim file, without frames (available: "
+                                     f"{available}); `sahorizon render-images` makes an image copy")
                 raise self._fail(f"{where}/obs/{key}", f"missing (available: {available})")
             shape = obs[key].shape
             if len(shape) == 0 or shape[0] != t:
                 raise self._fail(f"{where}/obs/{key}", f"has {shape[0] if shape else 0} rows, actions has {t}")
+            if key.endswith(IMAGE_SUFFIX) and (len(shape) != 4 or shape[3] != 3 or obs[key].dtype != np.uint8):
+                raise self._fail(f"{where}/obs/{key}", f"has shape {shape} and dtype {obs[key].dtype}, expected "
+                                 f"(T, H, W, 3) uint8 frames")
             if key == "object" and object_dim is not None and shape[1:] != (object_dim,):
                 want = f"(T, {object_dim}) for {self.env_name}"
                 raise self._fail(f"{where}/obs/object", f"has shape {shape}, expected {want}")
@@ -431,7 +446,7 @@ class DemoFile:
         return {} if obs is None else {k: tuple(v.shape[1:]) for k, v in obs.items()}
 
     def load(self, demo: str, next_obs: bool = False) -> Episode:
-        """Read one demo: the requested obs keys (float64), actions, states, rewards, dones, attrs.
+        """Read one demo: the requested obs keys (float64; frames as stored, uint8), actions, states, rewards, dones, attrs.
 
         ``next_obs`` is read only when asked for, since robomimic stores it as a second full
         copy of the observations and most consumers never need it.
@@ -439,7 +454,7 @@ class DemoFile:
         if demo not in self._lengths:
             raise KeyError(f"{self._path}: no demo {demo!r}; demos: {_abbrev(self._demo_names)}")
         group = self._h5["data"][demo]
-        obs = {k: np.asarray(group["obs"][k][()], dtype=np.float64) for k in self._obs_keys}
+        obs = {k: _read_obs(group["obs"][k]) for k in self._obs_keys}
         nxt = None
         if next_obs:
             if "next_obs" not in group:
@@ -448,7 +463,7 @@ class DemoFile:
             for k in self._obs_keys:
                 if k not in group["next_obs"]:
                     raise self._fail(f"data/{demo}/next_obs/{k}", "missing")
-                nxt[k] = np.asarray(group["next_obs"][k][()], dtype=np.float64)
+                nxt[k] = _read_obs(group["next_obs"][k])
         try:
             return Episode(
                 obs=obs,
@@ -496,6 +511,15 @@ def split_settings(path: str | Path) -> tuple[float, int] | None:
     return None
 
 
+def stored_image_keys(path: str | Path) -> list[str]:
+    """The ``<camera>_image`` keys of the first demo of ``path`` (empty where it has none or cannot be read)."""
+    try:
+        with DemoFile(path, obs_keys=()) as f:
+            return [k for k in f.obs_shapes() if k.endswith(IMAGE_SUFFIX)]
+    except DemoFileError:
+        return []
+
+
 def problems(path: str | Path, obs_keys: Sequence[str] = LOW_DIM_KEYS) -> list[str]:
     """Every problem that training would meet in the demo file ``path`` (empty: none), in file order.
 
@@ -528,8 +552,13 @@ def summarize(path: str | Path) -> str:
         if lengths.size:
             lines.append(f"  length: min {lengths.min()}, mean {lengths.mean():.1f}, max {lengths.max()}")
         shapes = f.obs_shapes()
-        if shapes:
-            lines.append("  obs: " + ", ".join(f"{k} {shape}" for k, shape in shapes.items()))
+        low = {k: v for k, v in shapes.items() if not k.endswith(IMAGE_SUFFIX)}
+        frames = {k: v for k, v in shapes.items() if k.endswith(IMAGE_SUFFIX)}
+        if low:
+            lines.append("  obs: " + ", ".join(f"{k} {shape}" for k, shape in low.items()))
+        if frames:
+            first = f._h5["data"][f.demo_names[0]]["obs"]
+            lines.append("  images: " + ", ".join(f"{k} {shape} {first[k].dtype}" for k, shape in frames.items()))
         if lengths.size:
             data = f._h5["data"]
             acts = [data[n]["actions"][()] for n in f.demo_names]
@@ -543,6 +572,11 @@ def summarize(path: str | Path) -> str:
 
 
 # ---------------------------------------------------------------------------- helpers
+
+
+def _read_obs(ds: h5py.Dataset) -> np.ndarray:
+    """A stored observation: frames (``<camera>_image``) as they are stored (uint8), the rest float64."""
+    return ds[()] if ds.name.endswith(IMAGE_SUFFIX) else np.asarray(ds[()], dtype=np.float64)
 
 
 def _parse_env_args(raw: Any, path: Path) -> dict[str, Any]:

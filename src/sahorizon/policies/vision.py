@@ -29,7 +29,8 @@ import torch
 from einops import rearrange
 from torch import nn
 
-IMAGE_SUFFIX = "_image"  # robomimic's observation key of a camera: "<camera>_image"
+from sahorizon.data.hdf5 import IMAGE_SUFFIX
+
 
 
 def image_key(camera: str) -> str:
