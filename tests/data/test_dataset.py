@@ -139,3 +139,27 @@ def test_vectorised_batch_matches_getitem(known_file):
         assert torch.equal(batch["action"][i], item["action"])
     with pytest.raises(IndexError):
         ds.batch(np.array([len(ds)]))
+
+
+def test_image_windows_follow_the_low_dim_ones(rendered):
+    """Frames are windowed like the low-dim keys (same padding), stay uint8 and stay out of the normaliser."""
+    from sahorizon.tasks import LOW_DIM_KEYS
+    from tests.data.conftest import IMAGE_KEYS, IMAGE_SIZE
+
+    plain = SequenceDataset(rendered, obs_horizon=2, pred_horizon=4, split=None)
+    ds = SequenceDataset(rendered, obs_horizon=2, pred_horizon=4, split=None, image_keys=IMAGE_KEYS)
+    assert len(ds) == len(plain) == 8 and ds.image_shape == (IMAGE_SIZE, IMAGE_SIZE, 3)
+    assert ds.obs_dims == plain.obs_dims and set(ds.frames()) == {*LOW_DIM_KEYS, "action"}
+    batch = ds.batch(np.arange(len(ds)))
+    frames = batch["obs"]["agentview_image"]
+    assert frames.shape == (8, 2, IMAGE_SIZE, IMAGE_SIZE, 3) and frames.dtype == torch.uint8
+    torch.testing.assert_close(batch["obs"]["robot0_eef_pos"], plain.batch(np.arange(8))["obs"]["robot0_eef_pos"])
+    torch.testing.assert_close(frames[0, 0], frames[0, 1])  # t = 0: the first frame repeated, as the low-dim keys
+    assert not torch.equal(frames[1, 0], frames[1, 1]) or torch.equal(batch["obs"]["robot0_eef_pos"][1, 0],
+                                                                       batch["obs"]["robot0_eef_pos"][1, 1])
+    one = ds[3]
+    torch.testing.assert_close(one["obs"]["robot0_eye_in_hand_image"], batch["obs"]["robot0_eye_in_hand_image"][3])
+    with pytest.raises(ValueError, match="agentview_image has shape .*a camera's frames: pass it as an image key"):
+        SequenceDataset(rendered, obs_keys=("robot0_eef_pos", "agentview_image"), split=None)
+    with pytest.raises(ValueError, match="both low-dim and image keys"):
+        SequenceDataset(rendered, obs_keys=("robot0_eef_pos",), image_keys=("robot0_eef_pos",), split=None)
