@@ -57,3 +57,37 @@ def tiny_sa_run(lift_demos, tmp_path_factory):
     cfg = ForecasterConfig(obs_dim=features.dim, pred_horizon=8, d_model=16, n_layers=1, n_heads=2)
     Forecaster(cfg, features, norm, torch.tensor([0.0, 1.0, 1e-3])).eval().save(root / "forecaster")
     return root / "policy" / "best", root / "forecaster"
+
+
+# ---------------------------------------------------------------------------- image copies (issue J)
+
+IMAGE_SIZE = 48  # the default crop (size - 8) leaves the encoder's trunk a 2 x 2 map
+IMAGE_KEYS = ("agentview_image", "robot0_eye_in_hand_image")
+
+
+@pytest.fixture(scope="session")
+def short_source(lift_demos, tmp_path_factory):
+    """Two real Lift demos cut to 5 and 3 steps, named demo_0 and demo_2 (a gap), with a split."""
+    from sahorizon.data.hdf5 import DemoFile, DemoWriter, Episode
+    from sahorizon.tasks import LOW_DIM_KEYS
+
+    path = tmp_path_factory.mktemp("images") / "short.hdf5"
+    with DemoFile(lift_demos, obs_keys=LOW_DIM_KEYS) as f:
+        cut = {name: (f.load(name), steps) for name, steps in zip(f.demo_names[:2], (5, 3))}
+        env_args = f.env_args
+    with DemoWriter(path, env_args, valid_fraction=0.5) as w:
+        for (ep, steps), name in zip(cut.values(), ("demo_0", "demo_2")):
+            w.append(Episode({k: v[:steps] for k, v in ep.obs.items()}, ep.actions[:steps], ep.states[:steps],
+                             ep.rewards[:steps], ep.dones[:steps], attrs=ep.attrs), name=name)
+    return path
+
+
+@pytest.fixture(scope="session")
+def rendered(short_source, tmp_path_factory):
+    """``short_source`` with both cameras' frames (IMAGE_SIZE pixels), rendered from its states."""
+    from sahorizon.data.images import render_demos
+
+    out = tmp_path_factory.mktemp("images") / "short_image.hdf5"
+    summary = render_demos(short_source, out, image_size=IMAGE_SIZE)
+    assert (summary.demos, summary.rendered, summary.frames) == (2, 2, 2 * 8)
+    return out

@@ -62,17 +62,20 @@ class ChunkExecutor:
         self.step = 0
 
     def obs_history(self) -> dict[str, np.ndarray]:
-        """``{key: (To, D)}``, oldest first; before To frames exist the first one is repeated."""
+        """``{key: (To, D)}`` (frames ``(To, H, W, 3)``), oldest first; before To frames exist the first
+        one is repeated."""
         frames = list(self._history)
         frames = [frames[0]] * (self.spec.obs_horizon - len(frames)) + frames
-        return {k: np.stack([f[k] for f in frames]) for k in self.spec.obs_keys}
+        return {k: np.stack([f[k] for f in frames]) for k in self.spec.input_keys}
 
     def act(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
         """Record ``o_t``, sample a new chunk if the queue is empty, and return ``a_t`` ``(7,)``."""
-        missing = [k for k in self.spec.obs_keys if k not in obs]
+        missing = [k for k in self.spec.input_keys if k not in obs]
         if missing:
             raise KeyError(f"observation lacks keys {missing} that the policy reads")
-        self._history.append({k: np.asarray(obs[k], dtype=np.float32) for k in self.spec.obs_keys})
+        frame = {k: np.asarray(obs[k], dtype=np.float32) for k in self.spec.obs_keys}
+        frame.update({k: np.asarray(obs[k]) for k in self.spec.image_keys})  # frames stay uint8
+        self._history.append(frame)
         if not self._queue:
             self._sample()
         self.step += 1

@@ -7,9 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from sahorizon.data.hdf5 import DemoFile, DemoWriter, Episode
-from sahorizon.data.images import render_demos
-from sahorizon.tasks import LOW_DIM_KEYS
+from sahorizon.data.hdf5 import Episode
 
 LIFT_ENV_ARGS = {
     "env_name": "Lift",
@@ -139,32 +137,3 @@ def robomimic_lift(tmp_path):
     path = tmp_path / "lift_ph_low_dim.hdf5"
     actions = write_robomimic_lift(path)
     return path, actions, ROBOMIMIC_LIFT_ENV_ARGS
-
-
-# ---------------------------------------------------------------------------- image copies (issue J)
-
-IMAGE_SIZE = 32
-IMAGE_KEYS = ("agentview_image", "robot0_eye_in_hand_image")
-
-
-@pytest.fixture(scope="session")
-def short_source(lift_demos, tmp_path_factory):
-    """Two real Lift demos cut to 5 and 3 steps, named demo_0 and demo_2 (a gap), with a split."""
-    path = tmp_path_factory.mktemp("images") / "short.hdf5"
-    with DemoFile(lift_demos, obs_keys=LOW_DIM_KEYS) as f:
-        cut = {name: (f.load(name), steps) for name, steps in zip(f.demo_names[:2], (5, 3))}
-        env_args = f.env_args
-    with DemoWriter(path, env_args, valid_fraction=0.5) as w:
-        for (ep, steps), name in zip(cut.values(), ("demo_0", "demo_2")):
-            w.append(Episode({k: v[:steps] for k, v in ep.obs.items()}, ep.actions[:steps], ep.states[:steps],
-                             ep.rewards[:steps], ep.dones[:steps], attrs=ep.attrs), name=name)
-    return path
-
-
-@pytest.fixture(scope="session")
-def rendered(short_source, tmp_path_factory):
-    """``short_source`` with both cameras' frames (IMAGE_SIZE pixels), rendered from its states."""
-    out = tmp_path_factory.mktemp("images") / "short_image.hdf5"
-    summary = render_demos(short_source, out, image_size=IMAGE_SIZE)
-    assert (summary.demos, summary.rendered, summary.frames) == (2, 2, 2 * 8)
-    return out

@@ -144,7 +144,7 @@ def test_vectorised_batch_matches_getitem(known_file):
 def test_image_windows_follow_the_low_dim_ones(rendered):
     """Frames are windowed like the low-dim keys (same padding), stay uint8 and stay out of the normaliser."""
     from sahorizon.tasks import LOW_DIM_KEYS
-    from tests.data.conftest import IMAGE_KEYS, IMAGE_SIZE
+    from tests.conftest import IMAGE_KEYS, IMAGE_SIZE
 
     plain = SequenceDataset(rendered, obs_horizon=2, pred_horizon=4, split=None)
     ds = SequenceDataset(rendered, obs_horizon=2, pred_horizon=4, split=None, image_keys=IMAGE_KEYS)

@@ -46,6 +46,13 @@ def policy(
     prediction_type: Annotated[str, typer.Option(help="What the UNet predicts: epsilon (DP's), v_prediction (the "
                                                       "velocity; the teacher of `train consistency --output v`) "
                                                       "or sample.")] = "epsilon",
+    camera: Annotated[list[str] | None, typer.Option(help="A vision policy: read this camera's frames "
+                                                          "(obs/<camera>_image; repeat the option; `sahorizon "
+                                                          "render-images` makes them). Default: low-dim only.")] = None,
+    vision_width: Annotated[int, typer.Option(help="Image encoder's first-stage channels (ResNet-18: 64; "
+                                                   "32 is the half-width one; a multiple of 16).")] = 64,
+    crop: Annotated[int | None, typer.Option(help="Random-crop size while training (default: the frames' size "
+                                                  "- 8, DP's 76 of 84; the centre crop at inference).")] = None,
     eval_every: EvalEvery = 0,
     eval_episodes: EvalEpisodes = 10,
     eval_workers: EvalWorkers = 1,
@@ -64,7 +71,8 @@ def policy(
     try:
         cfg = TrainConfig(data=str(data), out=str(out), seed=seed, steps=steps, batch_size=batch_size, lr=lr,
                           warmup_steps=warmup_steps, pred_horizon=pred_horizon, obs_horizon=obs_horizon, down_dims=dims, sampler=sampler,
-                          prediction_type=prediction_type, eval_every=eval_every, eval_episodes=eval_episodes, eval_workers=eval_workers,
+                          prediction_type=prediction_type, cameras=tuple(camera or ()), vision_width=vision_width,
+                          crop=crop, eval_every=eval_every, eval_episodes=eval_episodes, eval_workers=eval_workers,
                           exec_horizon=exec_horizon, keep_best=keep_best, save_every=save_every, threads=threads)
     except ValueError as err:
         raise typer.BadParameter(str(err)) from None

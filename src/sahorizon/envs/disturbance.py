@@ -163,11 +163,13 @@ def displaced_state(env: RobosuiteEnv, state: np.ndarray, delta: np.ndarray) -> 
     return out
 
 
-def make_env(task: str, disturbance: DisturbanceConfig | None = None) -> RobosuiteEnv | DisturbedEnv:
-    """The task's env, wrapped in ``disturbance`` unless it is ``none``."""
+def make_env(task: str, disturbance: DisturbanceConfig | None = None, cameras: tuple[str, ...] = (),
+             image_size: int = 84) -> RobosuiteEnv | DisturbedEnv:
+    """The task's env (rendering ``cameras``' frames, for a vision policy), wrapped in
+    ``disturbance`` unless it is ``none``."""
     from sahorizon.envs.robosuite_env import EnvConfig
 
-    env = RobosuiteEnv(EnvConfig(task))
+    env = RobosuiteEnv(EnvConfig(task, cameras=tuple(cameras), image_size=image_size))
     if disturbance is None or disturbance.kind == "none":
         return env
     return DisturbedEnv(env, disturbance)

@@ -111,8 +111,10 @@ def run_episode(spec: EpisodeSpec) -> EpisodeRow:
     from sahorizon.envs.disturbance import make_env
     from sahorizon.evaluation.rollout import rollout
 
-    env = _cached(("env", spec.task, spec.disturbance), lambda: make_env(spec.task, spec.disturbance))
-    result = rollout(env, _policy(spec), spec.rule.build(spec.seed), spec.seed, spec.max_steps, spec.coherence)
+    policy = _policy(spec)
+    sees = (policy.spec.cameras, policy.spec.image_size)  # a vision policy's env renders its cameras
+    env = _cached(("env", spec.task, spec.disturbance, sees), lambda: make_env(spec.task, spec.disturbance, *sees))
+    result = rollout(env, policy, spec.rule.build(spec.seed), spec.seed, spec.max_steps, spec.coherence)
     return EpisodeRow.of(result, spec=spec.identity())
 
 

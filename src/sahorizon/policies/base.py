@@ -62,14 +62,28 @@ class PolicySpec:
     obs_horizon: int
     pred_horizon: int
     action_dim: int = ENV_ACTION_DIM
+    # a vision policy's cameras: it also reads obs "<camera>_image", (H, W, 3) uint8 frames of image_size
+    cameras: tuple[str, ...] = ()
+    image_size: int = 84
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "obs_keys", tuple(self.obs_keys))
+        object.__setattr__(self, "cameras", tuple(self.cameras))
         object.__setattr__(self, "obs_dims", freeze_obs_dims(self.obs_keys, self.obs_dims))
         for name in ("obs_horizon", "pred_horizon", "action_dim"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name} must be a positive int, got {value!r}")
+
+    @property
+    def image_keys(self) -> tuple[str, ...]:
+        """The frames' observation keys, one per camera (robomimic's ``<camera>_image``)."""
+        return tuple(f"{c}_image" for c in self.cameras)
+
+    @property
+    def input_keys(self) -> tuple[str, ...]:
+        """Every observation key the policy reads: the low-dim ones, then the frames'."""
+        return self.obs_keys + self.image_keys
 
     def obs_dim(self, key: str) -> int:
         """Width ``D`` of observation ``key``."""

@@ -48,11 +48,15 @@ class ChunkModule(nn.Module):
             raise TypeError(f"{key!r} must be numeric, got dtype {arr.dtype}")
         return torch.tensor(arr, device=param.device, dtype=param.dtype)
 
-    def _encode_obs(self, obs: Mapping[str, np.ndarray | torch.Tensor]) -> torch.Tensor:
-        """Normalise and flatten the history: ``{key: (B, To, D)}`` -> ``(B, To * sum D)``."""
-        missing = [k for k in self.config.obs_keys if k not in obs]
+    def _encode_obs(self, obs: Mapping[str, np.ndarray | torch.Tensor], augment: bool = False,
+                    generator: torch.Generator | None = None) -> torch.Tensor:
+        """Normalise and flatten the history: ``{key: (B, To, D)}`` -> ``(B, To * sum D)``; a vision
+        policy's frames ``{"<camera>_image": (B, To, H, W, 3)}`` add their features to each step
+        (``augment``: random crops from ``generator``, for training)."""
+        needed = self.spec.input_keys
+        missing = [k for k in needed if k not in obs]
         if missing:
-            raise KeyError(f"observation lacks {missing}; the policy needs {list(self.config.obs_keys)}, got {sorted(obs)}")
+            raise KeyError(f"observation lacks {missing}; the policy needs {list(needed)}, got {sorted(obs)}")
         feats = []
         batch = None
         for key, dim in self.config.obs_dims:
@@ -65,6 +69,13 @@ class ChunkModule(nn.Module):
                 raise ValueError(f"observation {key!r} has batch size {x.shape[0]}, others have {batch}")
             batch = x.shape[0]
             feats.append(self.normalizer.normalize(key, x))
+        vision = getattr(self, "vision", None)
+        if vision is not None:
+            seen = vision({k: obs[k] for k in self.spec.image_keys}, self.config.obs_horizon, augment=augment,
+                          generator=generator)  # (B', To, cameras * F)
+            if seen.shape[0] != batch:
+                raise ValueError(f"the frames have batch size {seen.shape[0]}, the low-dim observations {batch}")
+            feats.append(seen)
         return rearrange(torch.cat(feats, dim=-1), "b t d -> b (t d)")
 
     def _normalized_actions(self, batch: Mapping[str, Any], rows: int) -> torch.Tensor:

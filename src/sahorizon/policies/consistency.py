@@ -127,6 +127,9 @@ class ConsistencyPolicyConfig:
         if not isinstance(self.teacher, DiffusionPolicyConfig):
             raise TypeError(f"ConsistencyPolicyConfig.teacher must be a DiffusionPolicyConfig, "
                             f"got {type(self.teacher).__name__}")
+        if self.teacher.vision is not None:
+            raise ValueError("a consistency student of a vision teacher is not supported yet (its frames would need "
+                             "the teacher's image encoder)")
         if self.teacher.prediction_type not in TEACHER_PREDICTIONS:
             raise ValueError(f"a consistency student follows its teacher's ODE through its ε or v; the teacher predicts "
                              f"{self.teacher.prediction_type!r} (prediction_type must be 'epsilon' or 'v_prediction')")

@@ -1,4 +1,5 @@
-"""Diffusion Policy (Chi et al. 2023) with the CNN backbone, over low-dimensional observations.
+"""Diffusion Policy (Chi et al. 2023) with the CNN backbone, over low-dimensional observations and,
+with ``vision`` set, camera frames through a per-camera image encoder (policies/vision.py).
 
 Training (DP eq. 5): ``L = MSE(ε, ε_θ(√ᾱ_k A^0 + √(1-ᾱ_k) ε, k, O))`` on normalised actions,
 ``k ~ U{0..K-1}``, ``K = num_train_timesteps``. ``prediction_type`` "sample" regresses ``A^0``
@@ -34,6 +35,7 @@ from sahorizon.data.normalizer import MinMaxNormalizer
 from sahorizon.policies.base import ENV_ACTION_DIM, ObsDims, PolicySpec, SamplingTrace, TracedChunk, freeze_obs_dims
 from sahorizon.policies.chunk_module import ACTION_KEY, ChunkModule, check_choice, check_normalizer, randint, randn
 from sahorizon.policies.unet import ConditionalUnet1D, UNetConfig
+from sahorizon.policies.vision import VisionEncoder, VisionEncoderConfig
 
 ROT6D_ACTION_DIM = 10  # [pos(3), rot6d(6), gripper(1)]
 
@@ -64,6 +66,7 @@ class DiffusionPolicyConfig:
     sampler: Sampler = "ddim"
     num_inference_steps: int = 16
     rot6d: bool = True
+    vision: VisionEncoderConfig | None = None  # a vision policy's cameras and encoder (None: low-dim only)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "obs_keys", tuple(self.obs_keys))
@@ -72,6 +75,8 @@ class DiffusionPolicyConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"DiffusionPolicyConfig.{name} must be a positive int, got {value!r}")
+        if self.vision is not None and not isinstance(self.vision, VisionEncoderConfig):
+            raise TypeError(f"DiffusionPolicyConfig.vision must be a VisionEncoderConfig, got {type(self.vision).__name__}")
         if not isinstance(self.unet, UNetConfig):
             raise TypeError(f"DiffusionPolicyConfig.unet must be a UNetConfig, got {type(self.unet).__name__}")
         self.unet.check_horizon(self.pred_horizon)
@@ -95,8 +100,8 @@ class DiffusionPolicyConfig:
 
     @property
     def obs_feature_dim(self) -> int:
-        """Per-frame observation width (all keys concatenated)."""
-        return sum(d for _, d in self.obs_dims)
+        """Per-frame observation width: the low-dim keys concatenated, then the image features."""
+        return sum(d for _, d in self.obs_dims) + (self.vision.output_dim if self.vision is not None else 0)
 
     @property
     def global_cond_dim(self) -> int:
@@ -110,7 +115,8 @@ class DiffusionPolicyConfig:
 
     @property
     def spec(self) -> PolicySpec:
-        return PolicySpec(self.obs_keys, self.obs_dims, self.obs_horizon, self.pred_horizon, ENV_ACTION_DIM)
+        seen = {} if self.vision is None else {"cameras": self.vision.cameras, "image_size": self.vision.image_size}
+        return PolicySpec(self.obs_keys, self.obs_dims, self.obs_horizon, self.pred_horizon, ENV_ACTION_DIM, **seen)
 
     def resolve_sampler(self, sampler: str | None = None, num_inference_steps: int | None = None) -> tuple[str, int]:
         """``(sampler, steps)`` for a call, filling ``None`` from the config and validating overrides."""
@@ -145,6 +151,7 @@ class DiffusionPolicyConfig:
             "sampler": self.sampler,
             "num_inference_steps": self.num_inference_steps,
             "rot6d": self.rot6d,
+            **({} if self.vision is None else {"vision": self.vision.to_dict()}),  # low-dim configs as before
         }
 
     @classmethod
@@ -153,6 +160,8 @@ class DiffusionPolicyConfig:
         kwargs = dict(data)
         if "unet" in kwargs:
             kwargs["unet"] = UNetConfig.from_dict(kwargs["unet"])
+        if kwargs.get("vision") is not None:
+            kwargs["vision"] = VisionEncoderConfig.from_dict(kwargs["vision"])
         return cls(**kwargs)
 
 
@@ -172,6 +181,7 @@ class DiffusionPolicy(ChunkModule):
         self.config = config
         self.normalizer = check_normalizer(config, normalizer)
         self.net = ConditionalUnet1D(config.action_dim, config.global_cond_dim, config.unet)
+        self.vision = VisionEncoder(config.vision) if config.vision is not None else None
         # Used for add_noise only, which reads the fixed ᾱ table; sampling makes its own.
         self._train_scheduler = self._make_scheduler("ddpm")
 
@@ -184,9 +194,10 @@ class DiffusionPolicy(ChunkModule):
     ) -> torch.Tensor:
         """DP eq. 5 on ``{"obs": {key: (B, To, D)}, "action": (B, T_H, A)}`` raw values -> scalar MSE.
 
-        ``A`` is the learned width (10 with rot6d). ``generator`` seeds the noise and the steps.
+        ``A`` is the learned width (10 with rot6d). ``generator`` seeds the noise and the steps (and a
+        vision policy's random crops, drawn first).
         """
-        cond = self._encode_obs(batch["obs"])  # (B, To * D)
+        cond = self._encode_obs(batch["obs"], augment=True, generator=generator)  # (B, To * D)
         x0 = self._normalized_actions(batch, cond.shape[0])  # (B, T_H, A) in [-1, 1]
         noise = randn(x0.shape, generator, x0.device, x0.dtype)
         steps = randint(self.config.num_train_timesteps, x0.shape[0], generator, x0.device)

@@ -90,6 +90,9 @@ class PolicyServer:
         if cfg.sampler is not None or cfg.num_inference_steps is not None:
             policy = SamplerOverride(policy, cfg.sampler, cfg.num_inference_steps)
         self.policy, self.spec = policy, policy.spec
+        if self.spec.cameras:
+            raise ServeError(f"{cfg.checkpoint}: a vision policy (cameras {', '.join(self.spec.cameras)}); "
+                             f"the server takes low-dim policies only so far")
         self.obs_shapes = {k: (self.spec.obs_horizon, d) for k, d in self.spec.obs_dims}
         if cfg.task is not None:
             self._check_task(cfg.task)

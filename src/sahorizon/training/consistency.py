@@ -104,6 +104,9 @@ def load_teacher(path: str | Path, output: str | None = None) -> DiffusionPolicy
     if not isinstance(teacher, DiffusionPolicy):
         raise ValueError(f"{path}: a {type(teacher).name!r} policy checkpoint; a consistency student is distilled "
                          f"from a diffusion policy teacher")
+    if teacher.config.vision is not None:
+        raise ValueError(f"{path}: a vision policy (cameras {', '.join(teacher.config.vision.cameras)}); consistency "
+                         f"students are distilled from low-dim teachers only so far")
     if teacher.config.prediction_type not in TEACHER_PREDICTIONS:
         raise ValueError(f"{path}: the teacher predicts {teacher.config.prediction_type!r}; the student follows its ODE "
                          f"through its ε or v (train the teacher with --prediction-type epsilon or v_prediction)")

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -15,6 +15,7 @@ from sahorizon.outputs import POLICY_RUN
 from sahorizon.policies import DiffusionPolicy
 from sahorizon.policies.diffusion import PREDICTION_TYPES, DiffusionPolicyConfig
 from sahorizon.policies.unet import UNetConfig
+from sahorizon.policies.vision import VisionEncoderConfig
 from sahorizon.progress import Progress
 from sahorizon.tasks import LOW_DIM_KEYS, get_task
 from sahorizon.training.loop import LoopConfig, TrainLoop
@@ -37,6 +38,9 @@ class TrainConfig:
     sampler: str = "ddim"
     prediction_type: str = "epsilon"  # or "v_prediction" (a consistency student's v teacher) or "sample"
     obs_keys: tuple[str, ...] = LOW_DIM_KEYS
+    cameras: tuple[str, ...] = ()  # a vision policy's cameras (the data's obs/<camera>_image; issue J)
+    vision_width: int = 64  # the image encoder's first-stage channels (64: ResNet-18's, 32: half width)
+    crop: int | None = None  # random-crop size while training (None: the frames' size - 8, DP's 76 of 84)
     eval_every: int = 0  # steps between selection rollouts; 0 = none (best = final)
     eval_episodes: int = 10
     eval_workers: int = 1
@@ -72,7 +76,7 @@ class TrainConfig:
         if unknown:
             raise ValueError(f"unknown TrainConfig keys {sorted(unknown)}")
         d = dict(d)
-        for key in ("down_dims", "obs_keys"):
+        for key in ("down_dims", "obs_keys", "cameras"):
             if key in d:
                 d[key] = tuple(d[key])
         return cls(**d)
@@ -111,13 +115,17 @@ def train_policy(cfg: TrainConfig, resume: bool = False,
     preset = get_task(task).preset  # T_H, selection T_a and steps live in the task table
     pred_horizon = cfg.pred_horizon or preset.pred_horizon
     total = cfg.steps or preset.steps
+    vision = VisionEncoderConfig(cameras=cfg.cameras) if cfg.cameras else None  # checks the names
     dataset = SequenceDataset(cfg.data, task=task, obs_keys=cfg.obs_keys, obs_horizon=cfg.obs_horizon,
-                              pred_horizon=pred_horizon, split="train")
+                              pred_horizon=pred_horizon, split="train", image_keys=vision.keys if vision else ())
+    if vision is not None:
+        size = dataset.image_shape[0]  # type: ignore[index]
+        vision = replace(vision, image_size=size, crop=cfg.crop or size - 8, width=cfg.vision_width)
     normalizer = fit_normalizer(dataset)
     policy_cfg = DiffusionPolicyConfig(
         obs_keys=tuple(cfg.obs_keys), obs_dims=dataset.obs_dims, obs_horizon=cfg.obs_horizon,
         pred_horizon=pred_horizon, unet=UNetConfig(down_dims=tuple(cfg.down_dims)), sampler=cfg.sampler,
-        prediction_type=cfg.prediction_type)
+        prediction_type=cfg.prediction_type, vision=vision)
     torch.manual_seed(cfg.seed)  # weight init
     model = DiffusionPolicy(policy_cfg, normalizer)
     gen = torch.Generator().manual_seed(cfg.seed)

@@ -1,0 +1,78 @@
+"""A tiny vision Diffusion Policy end to end on real rendered frames: a few training steps, the
+checkpoint, a chunk, and closed-loop steps in a robosuite env that renders the policy's cameras."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from tests.conftest import IMAGE_KEYS, IMAGE_SIZE
+
+CAMERAS = ("agentview", "robot0_eye_in_hand")
+
+
+@pytest.fixture(scope="module")
+def vision_run(rendered, tmp_path_factory):
+    from sahorizon.training.policy import TrainConfig, train_policy
+
+    out = tmp_path_factory.mktemp("vision") / "policy"
+    result = train_policy(TrainConfig(str(rendered), str(out), steps=2, batch_size=4, warmup_steps=1, pred_horizon=8,
+                                      down_dims=(16, 32), cameras=CAMERAS, vision_width=16, threads=1))
+    assert result.steps == 2 and np.isfinite(result.final_loss)
+    return out
+
+
+def test_checkpoint_holds_the_encoder(vision_run) -> None:
+    from sahorizon.policies import load_policy
+
+    policy = load_policy(vision_run / "best")
+    v = policy.config.vision
+    assert (v.cameras, v.image_size, v.crop, v.width) == (CAMERAS, IMAGE_SIZE, IMAGE_SIZE - 8, 16)
+    assert policy.spec.cameras == CAMERAS and policy.spec.input_keys[-2:] == IMAGE_KEYS
+    assert any(name.startswith("vision.") for name, _ in policy.named_parameters())
+
+
+def test_chunks_read_the_frames(vision_run, rendered) -> None:
+    from sahorizon.data.dataset import SequenceDataset
+    from sahorizon.policies import load_policy
+
+    policy = load_policy(vision_run / "best")
+    batch = SequenceDataset(rendered, obs_horizon=2, pred_horizon=8, split=None, image_keys=IMAGE_KEYS).batch(
+        np.array([3]))
+    obs = batch["obs"]
+    a = policy.predict_chunk(obs, torch.Generator().manual_seed(0))
+    b = policy.predict_chunk(obs, torch.Generator().manual_seed(0))
+    assert a.shape == (1, 8, 7) and torch.equal(a, b)
+    dark = {**obs, "agentview_image": torch.zeros_like(obs["agentview_image"])}
+    assert not torch.equal(policy.predict_chunk(dark, torch.Generator().manual_seed(0)), a)  # the frames matter
+    with pytest.raises(KeyError, match="observation lacks \\['robot0_eye_in_hand_image'\\]"):
+        policy.predict_chunk({k: v for k, v in obs.items() if k != "robot0_eye_in_hand_image"})
+
+
+def test_closed_loop_in_an_env_that_renders_its_cameras(vision_run) -> None:
+    from sahorizon.envs.disturbance import make_env
+    from sahorizon.evaluation.rollout import rollout
+    from sahorizon.policies import load_policy
+    from sahorizon.rules import rule_from_dict
+
+    policy = load_policy(vision_run / "best")
+    env = make_env("lift", None, policy.spec.cameras, policy.spec.image_size)
+    try:
+        result = rollout(env, policy, rule_from_dict({"name": "fixed", "exec_horizon": 4}).build(0), seed=100000,
+                         max_steps=6)
+    finally:
+        env.close()
+    assert result.length == 6 and result.num_samplings == 2
+
+
+def test_vision_runs_refuse_what_they_cannot_use(vision_run, short_source, tmp_path) -> None:
+    from sahorizon.data.hdf5 import DemoFileError
+    from sahorizon.training.consistency import load_teacher
+    from sahorizon.training.policy import TrainConfig, train_policy
+
+    with pytest.raises(DemoFileError, match="obs/agentview_image: missing: a low-dim file, without frames"):
+        train_policy(TrainConfig(str(short_source), str(tmp_path / "p"), steps=1, batch_size=2, pred_horizon=8,
+                                 down_dims=(16, 32), cameras=CAMERAS, vision_width=16, threads=1))
+    with pytest.raises(ValueError, match="a vision policy .*distilled from low-dim teachers only so far"):
+        load_teacher(vision_run / "best")
