@@ -1,9 +1,10 @@
 """What an output path already holds, and the one guard every writing command calls (issue F).
 
 A command that writes refuses a path that holds something of another kind — a demonstration
-file, SA labels, a policy checkpoint or training run, a score model, a forecaster, result rows —
-naming what is there, unless the user passes ``--overwrite``; a path that holds the command's own
-kind is left to the command (resume, re-label, append rows). An input is never an output.
+file, SA labels, a policy checkpoint or training run, a score model, a forecaster, a frame VAE,
+result rows — naming what is there, unless the user passes ``--overwrite``; a path that holds the
+command's own kind is left to the command (resume, re-label, append rows). An input is never an
+output.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ DEMOS, LABELS = "a demonstration file", "an SA label file"
 POLICY, POLICY_RUN = "a policy checkpoint", "a policy training run"
 DISTILL_RUN = "a consistency distillation run"
 SCORES, CROSSFIT, FORECASTER = "a score model", "cross-fitted score models", "a forecaster"
+VAE = "a frame VAE"
 ROWS, BENCHMARK = "result rows", "benchmark rows"
 BUSY = "an HDF5 file that cannot be opened now"  # e.g. locked by a process writing it
 TRAINING = "an unfinished training state"  # state/ (and a log) before the first model is saved
@@ -58,6 +60,8 @@ def _folder_kind(path: Path) -> str | None:
             return SCORES
         if "features" in meta and "config" in meta:
             return FORECASTER
+        if "vae" in meta:
+            return VAE
         if "data" in meta and "out" in meta:
             return DISTILL_RUN if "teacher" in meta else POLICY_RUN
     if {"checkpoints", "best", "final"} & names:

@@ -11,7 +11,8 @@ import typer
 from sahorizon.outputs import no_empty_folder
 from sahorizon.progress import ProgressBars
 
-app = typer.Typer(help="Train models: the base policy, its consistency student, the SA score model, the SA forecaster.",
+app = typer.Typer(help="Train models: the base policy, its consistency student, the SA score model, the SA forecaster, "
+                       "the frame VAE.",
                   no_args_is_help=True, add_completion=False)
 
 
@@ -156,7 +157,8 @@ def consistency(
     _run(lambda bars: distill_consistency(cfg, resume=resume, progress=bars, overwrite=overwrite), out)
 
 
-from sahorizon.cli.train_attention import forecaster, scores  # noqa: E402  (registered on the same group)
+from sahorizon.cli.train_attention import forecaster, scores, vae  # noqa: E402  (registered on the same group)
 
 app.command("scores")(scores)
 app.command("forecaster")(forecaster)
+app.command("vae")(vae)

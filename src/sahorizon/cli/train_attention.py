@@ -1,4 +1,4 @@
-"""``sahorizon train scores`` and ``sahorizon train forecaster``."""
+"""``sahorizon train scores``, ``sahorizon train forecaster`` and ``sahorizon train vae``."""
 
 from __future__ import annotations
 
@@ -99,3 +99,35 @@ def forecaster(
     typer.echo(f"{out}: best step {summary['best_step']}, held-out loss {summary['valid_loss']:.4f}, "
                f"Spearman with held-out labels {summary['valid_spearman']:.3f} "
                f"({summary['valid_windows']} held-out windows, T_H {summary['pred_horizon']})")
+
+
+def vae(
+    data: Annotated[Path, typer.Option(help="Image demonstrations (`sahorizon render-images`); mask/train frames for "
+                                            "training, mask/valid for validation.")],
+    out: Annotated[Path, typer.Option(help="VAE folder (config.json, model.safetensors, log.jsonl, state/).")],
+    camera: Annotated[list[str] | None, typer.Option(help="Camera whose frames to encode (repeat the option); "
+                                                          "default agentview and robot0_eye_in_hand.")] = None,
+    latent_dim: Annotated[int, typer.Option(help="Latent numbers per camera.")] = 16,
+    beta: Annotated[float, typer.Option(help="Weight of the KL term (1: the ELBO).")] = 1.0,
+    steps: Annotated[int, typer.Option(help="Gradient steps.")] = 3000,
+    batch_size: Annotated[int, typer.Option(help="Frames per step (per camera).")] = 64,
+    lr: Annotated[float, typer.Option(help="Peak AdamW learning rate.")] = 1e-3,
+    eval_every: Annotated[int, typer.Option(help="Steps between held-out validations.")] = 250,
+    seed: Annotated[int, typer.Option(help="Training seed.")] = 0,
+    threads: Annotated[int, typer.Option(help="torch threads.")] = 2,
+    resume: Annotated[bool, typer.Option("--resume", help="Continue an interrupted run in OUT.")] = False,
+    overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace OUT if it holds something else "
+                                            "(a demo file, a policy, another model, rows); refused otherwise.")] = False,
+) -> None:
+    """Train the frame VAE in whose latent SA is read for image observations (paper §IV-B)."""
+    from sahorizon.training.vae import VAETrainConfig, train_vae
+
+    try:
+        cfg = VAETrainConfig(str(data), str(out), tuple(camera or ("agentview", "robot0_eye_in_hand")), latent_dim,
+                             beta, seed, steps, batch_size, lr, eval_every=eval_every, threads=threads)
+    except ValueError as err:
+        raise typer.BadParameter(str(err)) from None
+    _, summary = _run(out, lambda p: train_vae(cfg, resume=resume, progress=p, overwrite=overwrite))
+    typer.echo(f"{out}: best step {summary.get('step', 0)}, held-out loss per frame {summary['valid_loss']:.1f} "
+               f"(reconstruction {summary.get('recon', float('nan')):.1f}, KL {summary.get('kl', float('nan')):.1f}; "
+               f"{summary['train_frames']} training frames of {summary['image_size']} px)")
