@@ -85,7 +85,7 @@ def short_source(lift_demos, tmp_path_factory):
 @pytest.fixture(scope="session")
 def rendered(short_source, tmp_path_factory):
     """``short_source`` with both cameras' frames (IMAGE_SIZE pixels), rendered from its states."""
-    from sahorizon.envs.replay import render_demos
+    from sahorizon.envs.render import render_demos
 
     out = tmp_path_factory.mktemp("images") / "short_image.hdf5"
     summary = render_demos(short_source, out, image_size=IMAGE_SIZE)

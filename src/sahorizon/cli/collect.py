@@ -62,7 +62,7 @@ def render_images(
     dataset_states_to_obs does): same demos, same split, plus obs/<camera>_image (uint8, row 0 on top).
     Needs MUJOCO_GL=egl (or osmesa) without a display."""
     from sahorizon.data.hdf5 import DemoFileError
-    from sahorizon.envs.replay import render_demos
+    from sahorizon.envs.render import render_demos
 
     if size < 8:
         raise typer.BadParameter(f"--size must be at least 8 pixels, got {size}")
@@ -87,7 +87,7 @@ def inspect(
     """Validate a demonstration file as training does and print a summary (demos, lengths, keys,
     action ranges); exits 2 with the first problem (every problem with --all)."""
     from sahorizon.data.hdf5 import DemoFileError, problems, stored_image_keys, summarize
-    from sahorizon.envs.replay import check_frames as rerender
+    from sahorizon.envs.render import check_frames as rerender
     from sahorizon.tasks import LOW_DIM_KEYS
 
     found = problems(path, (*LOW_DIM_KEYS, *stored_image_keys(path)))  # frames are checked too where there are any

@@ -9,7 +9,7 @@ from typer.testing import CliRunner
 
 from sahorizon.cli.main import app
 from sahorizon.data.hdf5 import DemoFile, DemoFileError
-from sahorizon.envs.replay import check_frames, render_demos
+from sahorizon.envs.render import check_frames, render_demos
 from sahorizon.tasks import LOW_DIM_KEYS
 
 from tests.conftest import IMAGE_KEYS as KEYS
