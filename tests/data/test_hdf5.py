@@ -82,6 +82,20 @@ def test_resume_appends_after_existing(tmp_path, lift_env_args, episode_factory)
         assert raw["data"].attrs["total"] == 14
 
 
+def test_append_under_a_given_name(tmp_path, lift_env_args, episode_factory):
+    """A copy keeps its source's demo names, gaps included (envs/render.py); bad or taken names are refused."""
+    path = tmp_path / "demos.hdf5"
+    with DemoWriter(path, lift_env_args) as w:
+        assert w.append(episode_factory(3, 0), name="demo_4") == "demo_4"
+        assert w.append(episode_factory(3, 1)) == "demo_5"  # the next index after the highest
+        for bad in ("demo_4", "trial_1", "demo_x"):
+            with pytest.raises(ValueError, match=f"cannot add demo '{bad}'"):
+                w.append(episode_factory(3, 2), name=bad)
+        assert w.env_args["env_name"] == lift_env_args["env_name"]
+    with DemoFile(path) as f:
+        assert f.demo_names == ["demo_4", "demo_5"]
+
+
 def test_resume_refuses_other_env(tmp_path, lift_env_args, episode_factory):
     path = tmp_path / "demos.hdf5"
     _write(path, lift_env_args, [episode_factory(5)])
