@@ -68,3 +68,60 @@ def test_cli_refuses_a_low_dim_file_and_other_outputs(short_source, rendered, tm
     assert result.exit_code == 2 and "missing: a low-dim file, without frames" in result.output
     result = runner.invoke(app, ["train", "vae", "--data", str(rendered), "--out", str(rendered), "--steps", "1"])
     assert result.exit_code == 2 and "also an input of this command" in result.output
+
+
+def test_latents_are_written_as_a_low_dim_observation(rendered, tmp_path) -> None:
+    from sahorizon.attention.vae import LATENT_KEY, encode_demos
+    from sahorizon.cli.main import app
+    from sahorizon.data.hdf5 import DemoFile
+
+    torch.manual_seed(0)
+    FrameVAE(FrameVAEConfig(image_size=IMAGE_SIZE, latent_dim=3, channels=(8, 8, 8, 8))).save(tmp_path / "vae")
+    data = tmp_path / "demos.hdf5"
+    data.write_bytes(rendered.read_bytes())
+    assert encode_demos(data, tmp_path / "vae", batch=2) == 8  # batches smaller than a demo
+    model = FrameVAE.load(tmp_path / "vae")
+    with DemoFile(data, obs_keys=(LATENT_KEY, *IMAGE_KEYS)) as f:
+        ep = f.load("demo_2")
+        assert ep.obs[LATENT_KEY].shape == (3, 6)
+        with torch.no_grad():
+            expected = model.latent({k: ep.obs[k] for k in IMAGE_KEYS}).numpy()
+        np.testing.assert_allclose(ep.obs[LATENT_KEY], expected, rtol=1e-5, atol=1e-6)
+    with pytest.raises(FileExistsError, match="obs/vae_latent exists .*pass --overwrite"):
+        encode_demos(data, tmp_path / "vae")
+    assert encode_demos(data, tmp_path / "vae", overwrite=True) == 8
+    with pytest.raises(ValueError, match="names a recorded observation"):
+        encode_demos(data, tmp_path / "vae", key="object", overwrite=True)
+    result = CliRunner().invoke(app, ["attention", "encode", "--data", str(data), "--vae", str(tmp_path / "vae"),
+                                      "--key", "z2"])
+    assert result.exit_code == 0 and "obs/z2 written for 8 frames" in result.output
+
+
+def test_sa_in_the_latent_runs_through_scores_labels_and_forecaster(rendered, tmp_path) -> None:
+    """The latent joins the proprioception as the observation SA is read in: score model, labels and
+    forecaster take it as they take the state keys (tiny sizes; real rendered frames)."""
+    from sahorizon.attention.estimator import EstimatorConfig
+    from sahorizon.attention.features import FeatureConfig
+    from sahorizon.attention.labels import label_demos, read_labels
+    from sahorizon.attention.vae import LATENT_KEY, encode_demos
+    from sahorizon.data.hdf5 import DemoFile
+    from sahorizon.training.forecaster import ForecasterTrainConfig, train_forecaster
+    from sahorizon.training.scores import ScoreTrainConfig, train_scores
+
+    torch.manual_seed(0)
+    FrameVAE(FrameVAEConfig(image_size=IMAGE_SIZE, latent_dim=3, channels=(8, 8, 8, 8))).save(tmp_path / "vae")
+    data = tmp_path / "demos.hdf5"
+    data.write_bytes(rendered.read_bytes())
+    encode_demos(data, tmp_path / "vae")
+    keys = (LATENT_KEY, "robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos")
+    est = EstimatorConfig(hidden=16, depth=1, steps=10, batch_size=8, threads=1)
+    scores = train_scores(ScoreTrainConfig(str(data), str(tmp_path / "scores"), estimator=est,
+                                           features=FeatureConfig(keys=keys)))
+    assert scores.features.config.keys == keys and scores.features.dim == 2 * (6 + 3 + 4 + 2)
+    labels = read_labels(label_demos(data, tmp_path / "scores", tmp_path / "demos.sa.hdf5"))
+    with DemoFile(data) as f:
+        assert {n: len(v) for n, v in labels.items()} == f.lengths
+    model, summary = train_forecaster(ForecasterTrainConfig(
+        str(data), str(tmp_path / "forecaster"), labels=str(tmp_path / "demos.sa.hdf5"), pred_horizon=8, steps=5,
+        batch_size=4, d_model=8, n_layers=1, n_heads=2, eval_every=5, threads=1, obs_keys=keys))
+    assert model.features.config.keys == keys and np.isfinite(summary["valid_loss"])

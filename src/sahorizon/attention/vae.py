@@ -194,3 +194,56 @@ class FrameVAE(nn.Module):
         model = cls(FrameVAEConfig.from_dict(meta["vae"]))
         model.load_state_dict(load_file(str(folder / WEIGHTS_FILE)))
         return model.eval()
+
+
+LATENT_KEY = "vae_latent"  # the observation key under which encode_demos stores the latents
+
+
+def encode_demos(data: str | Path, vae_dir: str | Path, key: str = LATENT_KEY, overwrite: bool = False,
+                 batch: int = 256, progress: Any = None) -> int:
+    """Write every demo's frame latents into the image file ``data`` as ``obs/<key>`` ``(T, cameras * L)``
+    float32, so that the score model, the labels and the forecaster read them as one more low-dim
+    observation (SA in the latent, paper §IV-B). The file's ``data`` group records the VAE's content
+    identity under ``<key>_vae``; a key already there is refused unless ``overwrite``. Returns the
+    number of frames encoded."""
+    import h5py
+
+    from sahorizon.data.hdf5 import DemoFile
+    from sahorizon.model_dir import model_id
+    from sahorizon.progress import emit
+
+    from sahorizon.tasks import LOW_DIM_KEYS
+
+    if key in LOW_DIM_KEYS or key.endswith("_image") or key == "robot0_eef_quat_site":
+        raise ValueError(f"--key {key!r} names a recorded observation; the latents need a key of their own")
+    model = FrameVAE.load(vae_dir)
+    identity = model_id(vae_dir)
+    with DemoFile(data, obs_keys=model.config.keys) as f:  # names the file and key of missing or bad frames
+        names, lengths = f.demo_names, f.lengths
+        there = [n for n in names if key in f._h5["data"][n]["obs"]]  # noqa: SLF001
+    if there and not overwrite:
+        raise FileExistsError(f"{data}: data/{there[0]}/obs/{key} exists (from VAE "
+                              f"{_stored_vae(data, key)}); pass --overwrite to encode again")
+    total, done = sum(lengths.values()), 0
+    with h5py.File(data, "a") as h5, torch.no_grad():
+        for name in names:
+            obs = h5["data"][name]["obs"]
+            parts = []
+            for start in range(0, lengths[name], batch):
+                frames = {k: obs[k][start:start + batch] for k in model.config.keys}
+                parts.append(model.latent(frames).numpy())
+                done += len(parts[-1])
+                emit(progress, "frames", done, total, name, unit="step")
+            if key in obs:
+                del obs[key]
+            obs.create_dataset(key, data=np.concatenate(parts).astype(np.float32))
+        h5["data"].attrs[f"{key}_vae"] = json.dumps({"vae": str(vae_dir), "model_id": identity})
+    return done
+
+
+def _stored_vae(data: str | Path, key: str) -> str:
+    import h5py
+
+    with h5py.File(data, "r") as h5:
+        raw = h5["data"].attrs.get(f"{key}_vae")
+    return json.loads(raw)["vae"] if raw is not None else "unknown"

@@ -1,4 +1,4 @@
-"""``sahorizon attention label | plot | diagnose | replay``."""
+"""``sahorizon attention label | plot | diagnose | replay | encode``."""
 
 from __future__ import annotations
 
@@ -123,3 +123,24 @@ def replay(
         typer.echo(f"error: {err}", err=True)
         raise typer.Exit(2) from None
     typer.echo("\n".join(result.lines()))
+
+
+@app.command("encode")
+def encode(
+    data: Annotated[Path, typer.Option(help="Image demonstrations (`sahorizon render-images`); the latents are "
+                                            "written into it as obs/<key>.")],
+    vae: Annotated[Path, typer.Option(help="Frame VAE folder from `sahorizon train vae`.")],
+    key: Annotated[str, typer.Option(help="Observation key of the latents.")] = "vae_latent",
+    overwrite: Annotated[bool, typer.Option("--overwrite", help="Encode again where the key exists.")] = False,
+) -> None:
+    """Write every demo's frame latents (the VAE's posterior means) as a low-dim observation, the `z`
+    in which SA is read for image observations (paper §IV-B)."""
+    from sahorizon.attention.vae import encode_demos
+
+    try:
+        with ProgressBars() as bars:
+            frames = encode_demos(data, vae, key, overwrite, progress=bars)
+    except (FileExistsError, KeyError, ValueError) as err:
+        typer.echo(f"error: {err}", err=True)
+        raise typer.Exit(2) from None
+    typer.echo(f"{data}: obs/{key} written for {frames} frames")

@@ -39,6 +39,9 @@ def scores(
                                                     "(the SA authors' regime, our reading; 0: off).")] = 0.0,
     folds: Annotated[int, typer.Option(help="Cross-fit K > 1 models (OUT/fold_<k>): each demo is labelled by a model "
                                        "that did not train on it (K x the training time).")] = 1,
+    obs_key: Annotated[list[str] | None, typer.Option(help="Observation key SA is measured in (repeat the option; "
+                                                           "default the low-dim state keys; e.g. vae_latent and the "
+                                                           "robot0_* keys for images, `attention encode`).")] = None,
     seed: Annotated[int, typer.Option(help="Training seed (fold k uses seed + k).")] = 0,
     threads: Annotated[int, typer.Option(help="torch threads.")] = 2,
     resume: Annotated[bool, typer.Option("--resume", help="Continue an interrupted run in OUT exactly.")] = False,
@@ -47,14 +50,16 @@ def scores(
 ) -> None:
     """Train the score model (conditional + null condition) whose difference gives Spatial Attention."""
     from sahorizon.attention.estimator import EstimatorConfig
+    from sahorizon.attention.features import FeatureConfig
     from sahorizon.training.scores import ScoreTrainConfig, train_scores
 
     try:
         est = EstimatorConfig(hidden=hidden, depth=depth, steps=steps, batch_size=batch_size, lr=lr,
                               weight_decay=weight_decay, label_sigma=label_sigma, jacobian_penalty=jacobian_penalty,
                               threads=threads)
+        features = FeatureConfig(keys=tuple(obs_key)) if obs_key else FeatureConfig()
         cfg = ScoreTrainConfig(str(data), str(out), tuple(str(p) for p in extra_data or ()), window, seed, est,
-                               folds=folds)
+                               features, folds=folds)
     except ValueError as err:
         raise typer.BadParameter(str(err)) from None
     result = _run(out, lambda p: train_scores(cfg, resume=resume, progress=p, overwrite=overwrite))
@@ -82,6 +87,8 @@ def forecaster(
     eval_every: Annotated[int, typer.Option(help="Steps between held-out validations.")] = 250,
     seed: Annotated[int, typer.Option(help="Training seed.")] = 0,
     threads: Annotated[int, typer.Option(help="torch threads.")] = 2,
+    obs_key: Annotated[list[str] | None, typer.Option(help="Observation key the forecaster reads (repeat the option; "
+                                                           "default the low-dim state keys).")] = None,
     resume: Annotated[bool, typer.Option("--resume", help="Continue an interrupted run in OUT.")] = False,
     overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace OUT if it holds something else "
                                             "(a demo file, a policy, another model, rows); refused otherwise.")] = False,
@@ -92,7 +99,7 @@ def forecaster(
     try:
         cfg = ForecasterTrainConfig(str(data), str(out), labels, pred_horizon, seed, steps,
                                     batch_size, lr, d_model=d_model, n_layers=n_layers, eval_every=eval_every,
-                                    threads=threads)
+                                    threads=threads, obs_keys=tuple(obs_key or ()))
     except ValueError as err:
         raise typer.BadParameter(str(err)) from None
     _, summary = _run(out, lambda p: train_forecaster(cfg, resume=resume, progress=p, overwrite=overwrite))

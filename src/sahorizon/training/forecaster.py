@@ -53,8 +53,10 @@ class ForecasterTrainConfig:
     n_heads: int = 4
     eval_every: int = 250
     threads: int = 2
+    obs_keys: tuple[str, ...] = ()  # the features' observation keys (empty: FeatureConfig's low-dim state keys)
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "obs_keys", tuple(self.obs_keys))
         for name in ("steps", "batch_size", "d_model", "n_layers", "n_heads", "eval_every", "threads"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
@@ -62,7 +64,10 @@ class ForecasterTrainConfig:
             raise ValueError(f"pred_horizon must be >= 1, got {self.pred_horizon}")
 
     def to_dict(self) -> dict[str, Any]:
-        return json.loads(json.dumps(asdict(self)))
+        d = json.loads(json.dumps(asdict(self)))
+        if not self.obs_keys:  # as saved before the option existed, so those runs still resume
+            d.pop("obs_keys")
+        return d
 
 
 @dataclass
@@ -114,7 +119,7 @@ def train_forecaster(cfg: ForecasterTrainConfig, resume: bool = False, progress:
     label_path = Path(cfg.labels) if cfg.labels else default_label_path(cfg.data)
     if cfg.labels == "expert":  # written by `sahorizon attention label --source expert`
         label_path = expert_label_path(cfg.data)
-    feat_cfg = FeatureConfig()
+    feat_cfg = FeatureConfig(keys=cfg.obs_keys) if cfg.obs_keys else FeatureConfig()
     with DemoFile(cfg.data, obs_keys=feat_cfg.keys) as f:
         task = f.task
         train_names, valid_names = f.split("train"), f.split("valid")
