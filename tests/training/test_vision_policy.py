@@ -76,3 +76,44 @@ def test_vision_runs_refuse_what_they_cannot_use(vision_run, short_source, tmp_p
                                  down_dims=(16, 32), cameras=CAMERAS, vision_width=16, threads=1))
     with pytest.raises(ValueError, match="a vision policy .*distilled from low-dim teachers only so far"):
         load_teacher(vision_run / "best")
+
+
+def test_sa_in_the_latent_in_closed_loop(vision_run, rendered, tmp_path) -> None:
+    """A vision policy under the SA rule whose forecaster reads (frame latent ⊕ proprioception): the rule
+    encodes the frames of the history with the VAE at every chunk (tiny sizes, real env and frames)."""
+    from sahorizon.attention.estimator import EstimatorConfig
+    from sahorizon.attention.features import FeatureConfig
+    from sahorizon.attention.labels import label_demos
+    from sahorizon.attention.vae import LATENT_KEY, FrameVAE, FrameVAEConfig, encode_demos
+    from sahorizon.envs.disturbance import make_env
+    from sahorizon.evaluation.rollout import rollout
+    from sahorizon.policies import load_policy
+    from sahorizon.rules import SASpec
+    from sahorizon.training.forecaster import ForecasterTrainConfig, train_forecaster
+    from sahorizon.training.scores import ScoreTrainConfig, train_scores
+
+    torch.manual_seed(0)
+    FrameVAE(FrameVAEConfig(CAMERAS, IMAGE_SIZE, latent_dim=3, channels=(8, 8, 8, 8))).save(tmp_path / "vae")
+    data = tmp_path / "demos.hdf5"
+    data.write_bytes(rendered.read_bytes())
+    encode_demos(data, tmp_path / "vae")
+    keys = (LATENT_KEY, "robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos")
+    train_scores(ScoreTrainConfig(str(data), str(tmp_path / "scores"), features=FeatureConfig(keys=keys),
+                                  estimator=EstimatorConfig(hidden=16, depth=1, steps=10, batch_size=8, threads=1)))
+    label_demos(data, tmp_path / "scores", tmp_path / "demos.sa.hdf5")
+    train_forecaster(ForecasterTrainConfig(str(data), str(tmp_path / "f"), labels=str(tmp_path / "demos.sa.hdf5"),
+                                           pred_horizon=8, steps=5, batch_size=4, d_model=8, n_layers=1, n_heads=2,
+                                           eval_every=5, threads=1, obs_keys=keys))
+    with pytest.raises(ValueError, match="the sa rule needs the frame VAE that made it"):
+        SASpec(str(tmp_path / "f"), 1.0).build()
+    spec = SASpec(str(tmp_path / "f"), 1e9, vae=str(tmp_path / "vae"))  # never crosses: T_a = T_H
+    assert spec.to_dict()["vae"] == str(tmp_path / "vae") and set(spec.model_paths()) == {"forecaster", "vae"}
+    assert "vae" not in SASpec("f", 1.0).to_dict()  # state rules keep their old identity
+    policy = load_policy(vision_run / "best")
+    env = make_env("lift", None, policy.spec.cameras, policy.spec.image_size)
+    try:
+        result = rollout(env, policy, spec.build(0), seed=100000, max_steps=10)
+    finally:
+        env.close()
+    assert result.length == 10 and result.num_samplings == 2  # 8, then the last 2 steps
+    assert all(len(r.info["forecast"]) == 8 for r in result.chunks)

@@ -8,8 +8,10 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+import torch
 
 from sahorizon.attention.forecaster import Forecaster
+from sahorizon.attention.vae import LATENT_KEY, FrameVAE
 from sahorizon.horizon import sa_horizon, sa_rate
 from sahorizon.policies.base import SamplingTrace
 from sahorizon.rules.base import HorizonDecision, RuleSpec
@@ -25,9 +27,16 @@ class SAHorizon:
     c_att: float = 0.0
     gamma: float = 0.5
     t_min: int = 1
+    # image observations: the frame VAE that turns the history's frames into the latent the
+    # forecaster reads (obs "vae_latent", paper §IV-B); None for state observations
+    vae: FrameVAE | None = field(default=None, repr=False)
     needs_trace = False
 
     def __post_init__(self) -> None:
+        reads_latent = LATENT_KEY in self.forecaster.features.config.keys
+        if reads_latent and self.vae is None:
+            raise ValueError(f"the forecaster reads {LATENT_KEY!r}: the sa rule needs the frame VAE that made it "
+                             f"(rule option vae)")
         if not np.isfinite(self.c_att) or self.c_att < 0:
             raise ValueError(f"c_att must be finite and non-negative, got {self.c_att}")
         if self.gamma <= 0:
@@ -36,7 +45,12 @@ class SAHorizon:
             raise ValueError(f"t_min must lie in [1, {self.forecaster.config.pred_horizon}], got {self.t_min}")
 
     def forecast(self, chunk: np.ndarray, obs_history: Mapping[str, np.ndarray]) -> np.ndarray:
-        """``(T_H,)`` SA forecast for ``chunk`` ``(T_H, 7)`` from ``obs_history`` ``{key: (To, D)}``."""
+        """``(T_H,)`` SA forecast for ``chunk`` ``(T_H, 7)`` from ``obs_history`` ``{key: (To, D)}`` (with
+        a VAE, its frames ``(To, H, W, 3)`` are encoded into ``vae_latent`` ``(To, L)`` first)."""
+        if self.vae is not None:
+            with torch.no_grad():
+                latent = self.vae.latent({k: obs_history[k] for k in self.vae.config.keys}).numpy()
+            obs_history = {**obs_history, LATENT_KEY: latent}
         x = self.forecaster.features.history(obs_history)  # (D_x,)
         return self.forecaster.predict(x[None], np.asarray(chunk)[None])[0]
 
@@ -53,9 +67,16 @@ def load_forecaster(path: str) -> Forecaster:
     return Forecaster.load(path)
 
 
+@functools.lru_cache(maxsize=8)
+def load_vae(path: str) -> FrameVAE:
+    """One loaded frame VAE per folder and process."""
+    return FrameVAE.load(path)
+
+
 @dataclass(frozen=True)
 class SASpec(RuleSpec):
-    """``forecaster``: a folder from ``sahorizon train forecaster``; ``c_att`` the calibrated threshold."""
+    """``forecaster``: a folder from ``sahorizon train forecaster``; ``c_att`` the calibrated threshold;
+    ``vae``: for a forecaster that reads the frame latent, the VAE folder (``sahorizon train vae``)."""
 
     name = "sa"
     calibration = "threshold"
@@ -63,6 +84,7 @@ class SASpec(RuleSpec):
     c_att: float = 0.0
     gamma: float = 0.5
     t_min: int = 1
+    vae: str = ""
 
     def __post_init__(self) -> None:
         if not self.forecaster:
@@ -74,16 +96,24 @@ class SASpec(RuleSpec):
             raise ValueError(f"need gamma > 0 and t_min >= 1, got {self.gamma}, {self.t_min}")
 
     def build(self, seed: int = 0) -> SAHorizon:
-        return SAHorizon(load_forecaster(self.forecaster), c_att=float(self.c_att), gamma=self.gamma, t_min=self.t_min)
+        return SAHorizon(load_forecaster(self.forecaster), c_att=float(self.c_att), gamma=self.gamma, t_min=self.t_min,
+                         vae=load_vae(self.vae) if self.vae else None)
+
+    def to_dict(self) -> dict[str, Any]:
+        out = super().to_dict()
+        if not self.vae:  # state observations: the spec (and so every row's identity) as before the option
+            out.pop("vae")
+        return out
 
     @classmethod
     def for_cell(cls, horizon: int, options: Mapping[str, Any]) -> SASpec:
         if not options.get("forecaster"):
             raise ValueError("the sa rule needs a forecaster")
-        return cls(str(options["forecaster"]), 0.0, float(options.get("gamma", 0.5)), int(options.get("t_min", 1)))
+        return cls(str(options["forecaster"]), 0.0, float(options.get("gamma", 0.5)), int(options.get("t_min", 1)),
+                   str(options.get("vae") or ""))
 
     def model_paths(self) -> dict[str, str]:
-        return {"forecaster": self.forecaster}
+        return {"forecaster": self.forecaster, **({"vae": self.vae} if self.vae else {})}
 
     @property
     def min_exec_horizon(self) -> int:
@@ -94,7 +124,7 @@ class SASpec(RuleSpec):
         return self.c_att
 
     def with_threshold(self, value: float) -> SASpec:
-        return SASpec(self.forecaster, float(value), self.gamma, self.t_min)
+        return SASpec(self.forecaster, float(value), self.gamma, self.t_min, self.vae)
 
     def propose_threshold(self, chunk_infos: Sequence[Mapping[str, Any]], target: float) -> float | None:
         forecasts = [np.asarray(i["forecast"]) for i in chunk_infos if "forecast" in i]
