@@ -117,3 +117,35 @@ def test_sa_in_the_latent_in_closed_loop(vision_run, rendered, tmp_path) -> None
         env.close()
     assert result.length == 10 and result.num_samplings == 2  # 8, then the last 2 steps
     assert all(len(r.info["forecast"]) == 8 for r in result.chunks)
+
+
+def test_a_served_vision_policy_gives_the_in_process_episode(vision_run) -> None:
+    """Frames travel as uint8 over the real websocket server; the remote episode equals the local one."""
+    from sahorizon.envs.disturbance import make_env
+    from sahorizon.evaluation.rollout import rollout
+    from sahorizon.policies import load_policy
+    from sahorizon.rules import FixedSpec
+    from sahorizon.serving.client import PolicyClient
+    from sahorizon.serving.protocol import ServerError
+    from sahorizon.serving.remote import RemotePolicy, ServerHorizon
+    from sahorizon.serving.server import ServeConfig, running_server
+
+    checkpoint = vision_run / "best"
+    env = make_env("lift", None, CAMERAS, IMAGE_SIZE)
+    try:
+        with running_server(ServeConfig(str(checkpoint), FixedSpec(4), task="lift", port=0)) as url, \
+                PolicyClient(url) as client:
+            assert client.metadata["cameras"] == list(CAMERAS)
+            assert client.metadata["obs_shapes"]["agentview_image"] == [2, IMAGE_SIZE, IMAGE_SIZE, 3]
+            remote_policy = RemotePolicy(client)
+            assert remote_policy.spec.cameras == CAMERAS and remote_policy.spec.image_size == IMAGE_SIZE
+            remote = rollout(env, remote_policy, ServerHorizon(), 100000, max_steps=8)
+            local = rollout(env, load_policy(checkpoint), FixedSpec(4).build(0), 100000, max_steps=8)
+            assert [c.exec_horizon for c in remote.chunks] == [c.exec_horizon for c in local.chunks] == [4, 4]
+            assert [c.jump for c in remote.chunks] == [c.jump for c in local.chunks]  # the same chunks
+            assert remote.chunks[1].jump is not None and remote.meta == local.meta
+            obs = {k: np.zeros((2, 3), np.float32) for k in ("robot0_eef_pos",)}
+            with pytest.raises(ServerError, match="lacks"):
+                client.infer(obs)
+    finally:
+        env.close()

@@ -196,7 +196,10 @@ class VisionEncoder(nn.Module):
         for camera, key in zip(self.config.cameras, self.config.keys):
             x = images[key]
             self.check(key, x, obs_horizon)
-            x = torch.as_tensor(np.asarray(x) if not isinstance(x, torch.Tensor) else x, device=param.device)
+            if not isinstance(x, torch.Tensor):
+                x = np.asarray(x)
+                x = x if x.flags.writeable else x.copy()  # e.g. frames decoded from a network message
+            x = torch.as_tensor(x, device=param.device)
             frames = rearrange(x, "b t h w c -> (b t) c h w").to(param.dtype) / 255.0
             frames = crop_images(frames, self.config.crop, generator, random=augment)
             feats.append(rearrange(self.cameras[camera](frames), "(b t) f -> b t f", t=obs_horizon))

@@ -47,12 +47,15 @@ class PolicyClient:
         self._next_id = 0
 
     def infer(self, obs: Mapping[str, np.ndarray], seed: int | None = None, **extra: Any) -> dict[str, Any]:
-        """The server's reply for the history ``obs`` ``{key: (To, D)}``: ``chunk`` (T_H, 7), ``exec_horizon``,
+        """The server's reply for the history ``obs`` ``{key: (To, D)}`` (frames ``(To, H, W, 3)``): ``chunk``
+        (T_H, 7), ``exec_horizon``,
         ``info``, ``timing`` and, here, ``round_trip_ms``. ``extra``: the protocol's other request fields
         (``generator``, ``prefix``, ``prefix_until``). A server error raises :class:`ServerError`."""
         self._next_id += 1
-        message: dict[str, Any] = {"type": "infer", "id": self._next_id,
-                                   "obs": {k: np.asarray(v, dtype=np.float32) for k, v in obs.items()}}
+        frames = {k for k, shape in self.metadata.get("obs_shapes", {}).items() if len(shape) == 4}
+        message: dict[str, Any] = {"type": "infer", "id": self._next_id,  # frames travel as uint8, the rest float32
+                                   "obs": {k: np.asarray(v, dtype=np.uint8 if k in frames else np.float32)
+                                           for k, v in obs.items()}}
         if seed is not None:
             message["seed"] = int(seed)
         message.update(extra)

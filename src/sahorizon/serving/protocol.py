@@ -3,9 +3,11 @@
 One connection, in order:
 
 1. server -> client, on connect: ``{"type": "metadata", "protocol": 1, "version", "task", "policy",
-   "obs_keys", "obs_shapes": {key: [To, D]}, "obs_horizon", "pred_horizon", "action_dim", "rule":
+   "obs_keys", "cameras", "obs_shapes": {key: [To, D]; a camera's frames "<camera>_image": [To, H, W,
+   3]}, "obs_horizon", "pred_horizon", "action_dim", "rule":
    {...the horizon rule's spec...}, "max_message_bytes"}``;
-2. client -> server, any number of times: ``{"type": "infer", "obs": {key: array (To, D)}}`` with,
+2. client -> server, any number of times: ``{"type": "infer", "obs": {key: array (To, D)}}`` (frames:
+   uint8 arrays (To, H, W, 3)) with,
    optionally, ``"id"`` (echoed back), ``"seed"`` (an int: the chunk is drawn from a generator seeded
    with it; absent: from fresh entropy), ``"generator"`` (a torch CPU generator's state as a uint8
    array: the chunk is drawn from it and the reply carries the state after the draw, so a client
@@ -69,7 +71,17 @@ def _float_array(value: Any, what: str, shape: tuple[int, ...]) -> np.ndarray:
     return out
 
 
-def parse_infer(message: Mapping[str, Any], obs_shapes: Mapping[str, tuple[int, int]], action_dim: int,
+def _frames(value: Any, what: str, shape: tuple[int, ...]) -> np.ndarray:
+    """A camera's frames: a uint8 array of exactly ``shape`` (To, H, W, 3), kept as it is."""
+    if not isinstance(value, np.ndarray) or value.dtype != np.uint8:
+        got = value.dtype if isinstance(value, np.ndarray) else type(value).__name__
+        raise RequestError(f"{what} must be uint8 frames, got {got}")
+    if value.shape != shape:
+        raise RequestError(f"{what} must have shape {list(shape)}, got {list(value.shape)}")
+    return value
+
+
+def parse_infer(message: Mapping[str, Any], obs_shapes: Mapping[str, tuple[int, ...]], action_dim: int,
                 pred_horizon: int) -> InferRequest:
     """The request in ``message`` checked against the served policy's observation shapes, or a
     :class:`RequestError` naming the key, shape, dtype or value that is wrong. Extra keys of ``obs``
@@ -89,7 +101,8 @@ def parse_infer(message: Mapping[str, Any], obs_shapes: Mapping[str, tuple[int, 
     missing = [k for k in obs_shapes if k not in obs]
     if missing:
         raise RequestError(f"'obs' lacks {missing}; the policy reads {list(obs_shapes)}")
-    arrays = {k: _float_array(obs[k], f"obs[{k!r}]", tuple(shape)) for k, shape in obs_shapes.items()}
+    arrays = {k: _frames(obs[k], f"obs[{k!r}]", tuple(shape)) if len(shape) == 4
+              else _float_array(obs[k], f"obs[{k!r}]", tuple(shape)) for k, shape in obs_shapes.items()}
     generator = message.get("generator")
     if generator is not None:
         if not isinstance(generator, np.ndarray) or generator.dtype != np.uint8 \

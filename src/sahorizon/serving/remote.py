@@ -27,8 +27,12 @@ class RemotePolicy:
     def __init__(self, client: PolicyClient):
         meta = client.metadata
         self.client = client
-        self.spec = PolicySpec(tuple(meta["obs_keys"]), {k: int(s[1]) for k, s in meta["obs_shapes"].items()},
-                               int(meta["obs_horizon"]), int(meta["pred_horizon"]), int(meta["action_dim"]))
+        cameras = tuple(meta.get("cameras", ()))
+        frames = {k: s for k, s in meta["obs_shapes"].items() if len(s) == 4}  # (To, H, W, 3)
+        self.spec = PolicySpec(tuple(meta["obs_keys"]),
+                               {k: int(s[1]) for k, s in meta["obs_shapes"].items() if k not in frames},
+                               int(meta["obs_horizon"]), int(meta["pred_horizon"]), int(meta["action_dim"]),
+                               cameras=cameras, image_size=int(next(iter(frames.values()))[2]) if frames else 84)
 
     def predict_chunk(self, obs: Mapping[str, np.ndarray | torch.Tensor], generator: torch.Generator | None = None,
                       trace: bool = False, *, prefix: np.ndarray | torch.Tensor | None = None,
@@ -45,7 +49,7 @@ class RemotePolicy:
         if prefix is not None:
             extra["prefix"] = np.asarray(prefix, dtype=np.float32)[0]
             extra["prefix_until"] = float(prefix_until)
-        reply = self.client.infer({k: np.asarray(obs[k])[0] for k in self.spec.obs_keys}, **extra)
+        reply = self.client.infer({k: np.asarray(obs[k])[0] for k in self.spec.input_keys}, **extra)
         if generator is not None:
             generator.set_state(torch.from_numpy(np.array(reply["generator"], dtype=np.uint8)))
         chunk = torch.from_numpy(np.array(reply["chunk"], dtype=np.float32))[None]  # (1, T_H, 7)

@@ -39,7 +39,7 @@ def evaluate_remote(url: str, task: str, seeds: list[int], out: Path, progress: 
         policy, rule = RemotePolicy(client), ServerHorizon()
 
         def run(todo: list[int]) -> Iterator[EpisodeRow]:
-            env = make_env(task, None)
+            env = make_env(task, None, policy.spec.cameras, policy.spec.image_size)  # a vision policy's cameras
             for seed in todo:
                 yield EpisodeRow.of(rollout(env, policy, rule, seed, max_steps), spec={"task": task, "remote": url})
 

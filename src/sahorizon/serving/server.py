@@ -90,10 +90,9 @@ class PolicyServer:
         if cfg.sampler is not None or cfg.num_inference_steps is not None:
             policy = SamplerOverride(policy, cfg.sampler, cfg.num_inference_steps)
         self.policy, self.spec = policy, policy.spec
-        if self.spec.cameras:
-            raise ServeError(f"{cfg.checkpoint}: a vision policy (cameras {', '.join(self.spec.cameras)}); "
-                             f"the server takes low-dim policies only so far")
         self.obs_shapes = {k: (self.spec.obs_horizon, d) for k, d in self.spec.obs_dims}
+        size = self.spec.image_size  # a vision policy's frames: (To, H, W, 3) uint8
+        self.obs_shapes.update({k: (self.spec.obs_horizon, size, size, 3) for k in self.spec.image_keys})
         if cfg.task is not None:
             self._check_task(cfg.task)
         try:
@@ -106,7 +105,7 @@ class PolicyServer:
             "checkpoint_id": model_id(cfg.checkpoint),
             "model_ids": {role: model_id(path) for role, path in {"checkpoint": cfg.checkpoint,
                                                                    **cfg.rule.model_paths()}.items()},
-            "obs_keys": list(self.spec.obs_keys),
+            "obs_keys": list(self.spec.obs_keys), "cameras": list(self.spec.cameras),
             "obs_shapes": {k: list(s) for k, s in self.obs_shapes.items()}, "obs_horizon": self.spec.obs_horizon,
             "pred_horizon": self.spec.pred_horizon, "action_dim": self.spec.action_dim,
             "rule": cfg.rule.to_dict(), "max_message_bytes": cfg.max_message_bytes}
@@ -151,7 +150,7 @@ class PolicyServer:
             generator.manual_seed(request.seed)
         else:
             generator.seed()
-        history = {k: request.obs[k] for k in self.spec.obs_keys}  # {key: (To, D)} float32
+        history = {k: request.obs[k] for k in self.spec.input_keys}  # {key: (To, D)} float32, frames uint8
         kwargs: dict[str, Any] = {}
         if request.prefix is not None:
             kwargs = {"prefix": request.prefix[None], "prefix_until": request.prefix_until}
