@@ -28,12 +28,12 @@ from sahorizon.attention.labels import default_label_path, expert_label_path, re
 from sahorizon.data.hdf5 import DemoFile, Episode
 from sahorizon.data.normalizer import MinMaxNormalizer
 from sahorizon.data.rotation import actions_to_rot6d
-from sahorizon.outputs import FORECASTER, TRAINING, guard_output
+from sahorizon.outputs import FORECASTER
 from sahorizon.progress import Progress
 from sahorizon.tasks import get_task
 from sahorizon.timeline import chunk_index_matrix
 from sahorizon.training.loop import LoopConfig, TrainLoop
-from sahorizon.training.state import STATE_JSON, recover_train_state
+from sahorizon.training.state import STATE_JSON, open_model_state
 
 
 @dataclass(frozen=True)
@@ -109,13 +109,7 @@ def train_forecaster(cfg: ForecasterTrainConfig, resume: bool = False, progress:
     """Train (or continue with ``resume``) the forecaster in ``cfg.out``; ``overwrite`` replaces a
     folder that holds something other than a forecaster (refused otherwise)."""
     out = Path(cfg.out)
-    state = out / "state"
-    guard_output(out, FORECASTER, overwrite=overwrite, also=(TRAINING,), inputs=(cfg.data,))
-    recover_train_state(state)
-    if state.exists() and not resume:
-        raise FileExistsError(f"{out} already holds a training state; pass --resume to continue it or choose another --out")
-    if resume and not (state / STATE_JSON).exists():
-        raise FileNotFoundError(f"{state}: nothing to resume (no training state in {out}); drop --resume to start")
+    state = open_model_state(out, FORECASTER, cfg.data, resume, overwrite)
     label_path = Path(cfg.labels) if cfg.labels else default_label_path(cfg.data)
     if cfg.labels == "expert":  # written by `sahorizon attention label --source expert`
         label_path = expert_label_path(cfg.data)

@@ -19,10 +19,10 @@ import torch
 
 from sahorizon.attention.vae import FrameVAE, FrameVAEConfig
 from sahorizon.data.hdf5 import DemoFile
-from sahorizon.outputs import TRAINING, VAE, guard_output
+from sahorizon.outputs import VAE
 from sahorizon.progress import Progress
 from sahorizon.training.loop import LoopConfig, TrainLoop
-from sahorizon.training.state import STATE_JSON, recover_train_state
+from sahorizon.training.state import open_model_state
 
 
 @dataclass(frozen=True)
@@ -64,13 +64,7 @@ def train_vae(cfg: VAETrainConfig, resume: bool = False, progress: Progress | No
     """Train (or continue with ``resume``) the VAE in ``cfg.out``; ``overwrite`` replaces a folder that
     holds something other than a VAE (refused otherwise)."""
     out = Path(cfg.out)
-    state = out / "state"
-    guard_output(out, VAE, overwrite=overwrite, also=(TRAINING,), inputs=(cfg.data,))
-    recover_train_state(state)
-    if state.exists() and not resume:
-        raise FileExistsError(f"{out} already holds a training state; pass --resume to continue it or choose another --out")
-    if resume and not (state / STATE_JSON).exists():
-        raise FileNotFoundError(f"{state}: nothing to resume (no training state in {out}); drop --resume to start")
+    state = open_model_state(out, VAE, cfg.data, resume, overwrite)
     keys = tuple(f"{c}_image" for c in cfg.cameras)
     with DemoFile(cfg.data, obs_keys=keys) as f:
         train_names, valid_names = f.split("train"), f.split("valid")
