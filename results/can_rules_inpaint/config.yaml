@@ -1,4 +1,4 @@
-# the config of the last run that wrote these rows (paths relative to this folder; `sahorizon benchmark --config` reruns it)
+# the config of the last run that wrote these rows, whole where that run was narrowed (paths relative to this folder; `sahorizon benchmark --config` reruns it)
 out: .
 target_avg_horizon: 16
 episodes: 100
@@ -21,6 +21,7 @@ calibration:
   episodes: 20
   seed_start: 300000
   confirm_episodes: 140
+  off_target_episodes: 0
 protocol: global
 gamma: 0.5
 t_min: 1
@@ -31,6 +32,18 @@ workers: 1
 threads: 1
 max_steps: null
 disturbances:
+  none:
+    kind: none
+    trigger_distance: 0.06
+    speed: 0.05
+    magnitude: 0.06
+    seed: 0
+  moving:
+    kind: moving
+    trigger_distance: 0.06
+    speed: 0.1
+    magnitude: 0.06
+    seed: 0
   jumping:
     kind: jumping
     trigger_distance: 0.06
