@@ -32,7 +32,8 @@ rule_options:
   # every first chunk went unchecked, since the fingers start half closed, and carried the hand blind from
   # 20 cm to the cube: the moving cube triggered during that chunk in 218 of 300 episodes (oracle 0.49)
   oracle: {radius: 0.10, lookahead: true, open_only: true, far: 24, plan_gripper: true}
-pareto: {exec_horizons: [4, 8, 32]}
+# fixed 2: issue G's list (fixed 2 / 4 / 8 / 16), added in session 18; its cells run 100 seeds like 4 / 8 / 32
+pareto: {exec_horizons: [2, 4, 8, 32]}
 # the headline pairs (each rule vs fixed 16, disturbed) to a paired half-width of 0.05: the first 100 pairs
 # under the moving cube disagreed on 15-19 % of seeds, which asks for 231-291 pairs (report's last column)
 headline: {episodes: 300, disturbances: [moving, jumping]}

@@ -1,4 +1,4 @@
-# the config of the last run that wrote these rows (paths relative to this folder; `sahorizon benchmark --config` reruns it)
+# the config of the last run that wrote these rows, whole where that run was narrowed (paths relative to this folder; `sahorizon benchmark --config` reruns it)
 out: .
 target_avg_horizon: 16
 episodes: 100
@@ -30,6 +30,7 @@ gamma: 0.5
 t_min: 1
 pareto:
   exec_horizons:
+  - 2
   - 4
   - 8
   - 32
