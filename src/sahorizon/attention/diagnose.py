@@ -122,3 +122,52 @@ def diagnose(models: ScoreModel | CrossFitScores, episodes: list[Episode], names
 def _gain_at(report, sigma: float) -> float:
     rows = [row for row in report.heldout if np.isclose(row.sigma, sigma)]
     return rows[0].gain if rows else float("nan")
+
+
+def label_agreement(labels: dict[str, dict[str, np.ndarray]], actions: dict[str, np.ndarray],
+                    radius: int = 8) -> tuple[dict, list[dict]]:
+    """Two (or more) label sets on the same demos, e.g. state SA and latent SA (issue J).
+
+    ``labels``: ``{set name: {demo: (T,)}}``, every set holding the demos of ``actions``
+    (``{demo: (T, D_a)}``, the recorded actions, whose gripper command marks the grasp). Returns the
+    summary (pooled and per-demo median Spearman of each pair of sets; each set's mean SA within
+    ``radius`` steps of the grasp over its mean elsewhere) and one row per demo with the same
+    figures for that demo alone. Spearman is rank based, so the sets' scales do not matter."""
+    from itertools import combinations
+
+    from scipy.stats import spearmanr
+
+    names = list(labels)
+    if len(names) < 2:
+        raise ValueError(f"label_agreement needs two label sets, got {names}")
+    for name in names:
+        for demo, a in actions.items():
+            if demo not in labels[name]:
+                raise KeyError(f"label set {name!r} has no labels for {demo}")
+            if labels[name][demo].shape != (len(a),):
+                raise ValueError(f"label set {name!r}, {demo}: labels of shape {labels[name][demo].shape}, "
+                                 f"the demo has {len(a)} steps")
+
+    def ratio(att: np.ndarray, near: np.ndarray) -> float:
+        return float(att[near].mean() / att[~near].mean()) if near.any() and (~near).any() else float("nan")
+
+    rows, near_all = [], []
+    for demo, a in actions.items():
+        near = event_mask(len(a), gripper_events(a), radius, "grasp")
+        near_all.append(near)
+        row = {"kind": "demo", "demo": demo, "steps": len(a), "grasp_steps": int(near.sum())}
+        for x, y in combinations(names, 2):
+            row[f"spearman {x}~{y}"] = float(spearmanr(labels[x][demo], labels[y][demo]).statistic)
+        for name in names:
+            row[f"near_grasp_ratio {name}"] = ratio(labels[name][demo], near)
+        rows.append(row)
+    near = np.concatenate(near_all)
+    summary = {"kind": "summary", "demos": len(actions), "steps": int(near.size), "radius": radius}
+    for x, y in combinations(names, 2):
+        pooled = spearmanr(np.concatenate([labels[x][d] for d in actions]),
+                           np.concatenate([labels[y][d] for d in actions])).statistic
+        summary[f"spearman {x}~{y}"] = float(pooled)
+        summary[f"spearman {x}~{y} per-demo median"] = float(np.nanmedian([r[f"spearman {x}~{y}"] for r in rows]))
+    for name in names:
+        summary[f"near_grasp_ratio {name}"] = ratio(np.concatenate([labels[name][d] for d in actions]), near)
+    return summary, rows

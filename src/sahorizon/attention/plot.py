@@ -48,3 +48,40 @@ def plot_demo(data: str | Path, demo: int, labels: str | Path | None = None, out
     fig.savefig(out)
     plt.close(fig)
     return out
+
+
+def plot_label_traces(demo: str, labels: dict[str, np.ndarray], gripper: np.ndarray, out: str | Path,
+                      title: str = "") -> Path:
+    """Several label sets along one demo (each divided by its own median, so their shapes compare),
+    with the gripper command and the grasp/release lines: issue J's state SA against latent SA."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    gripper = np.asarray(gripper)
+    t = np.arange(len(gripper))
+    fig, ax = plt.subplots(figsize=(8, 3.2), dpi=120)
+    for name, att in labels.items():
+        att = np.maximum(np.asarray(att, dtype=np.float64), 1e-12)
+        ax.semilogy(t, att / np.median(att), lw=1.4, label=f"{name} SA / its median")
+    ax.set_xlabel("control step (20 Hz)")
+    ax.set_ylabel("SA / median over the demo")
+    twin = ax.twinx()
+    twin.step(t, (gripper > 0).astype(float), color="tab:gray", lw=1, ls="--", where="post",
+              label="gripper command (1 closed)")
+    twin.set_ylim(-0.1, 3)
+    twin.set_yticks([0, 1])
+    for step, kind in gripper_events(gripper[:, None]):
+        ax.axvline(step, color="k", lw=0.6, alpha=0.5)
+        ax.text(step, ax.get_ylim()[1], kind, rotation=90, va="top", ha="right", fontsize=7)
+    lines, names = ax.get_legend_handles_labels()
+    more, more_names = twin.get_legend_handles_labels()
+    ax.legend(lines + more, names + more_names, fontsize=7, loc="lower right")
+    ax.set_title(title or f"{demo}: Spatial Attention along the demonstration", fontsize=9)
+    fig.tight_layout()
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out)
+    plt.close(fig)
+    return out
