@@ -7,7 +7,10 @@ initial noise on held-out demonstration windows, without a rollout.
 For ``--windows`` windows of the ``mask/valid`` demos (seeded), each student's CP-1 chunk from
 noise ``z`` is compared with the teacher's DDIM-16 chunk from the same ``z`` (the trajectory the
 student was distilled to shortcut): the mean position distance over the chunk (cm) and the share
-of steps whose gripper command has the same sign. Each policy's chunk is also compared with the
+of steps whose gripper command has the same sign. For the gripper alone: its sign changes within a
+chunk (a chunk that flips it more than once chatters), the share of steps whose command is under 0.5
+in size (undecided between open, -1, and closed, +1), and the sign agreement with the teacher on the
+windows where the demonstrator's own command changes (the grasp and the release). Each policy's chunk is also compared with the
 demonstrator's actions of the window (position, cm), the teacher's included, and each is drawn
 from ``--spread-noises`` initial noises in all: the spread is the root of the position variance
 across them (summed over x, y, z; cm), at the chunk's first action and averaged over the chunk. A
@@ -78,9 +81,13 @@ def main() -> None:
 
     reference = sample(teacher)  # DDIM-16 from the same first draw of noise as the students
     print(f"{task}: {args.windows} held-out windows of {args.data}, seed {args.seed}; students at {args.steps} jump(s)")
+    demo_closed = demo[..., 6] > 0
+    deciding = (demo_closed[:, 1:] != demo_closed[:, :-1]).any(axis=1)  # (N,) the demo's gripper changes in the window
+    print(f"{int(deciding.sum())} of the windows hold a gripper change of the demo (grasp or release)")
     print("| policy | to DDIM-16, position (cm) | gripper sign agrees | to the demo, position (cm) "
-          "| spread, first action / chunk (cm) |")
-    print("|---|---|---|---|---|")
+          "| spread, first action / chunk (cm) | gripper flips per chunk | gripper undecided (abs < 0.5) "
+          "| gripper agrees where the demo changes it |")
+    print("|---|---|---|---|---|---|---|---|")
 
     rows = []
 
@@ -90,9 +97,16 @@ def main() -> None:
         grip = float((np.sign(chunk[..., 6]) == np.sign(reference[..., 6])).mean())
         to_demo = float(np.linalg.norm(chunk[..., :3] - demo[..., :3], axis=-1).mean() * 100)
         first, whole = spread(policy, chunk, **kw)
+        closed = chunk[..., 6] > 0  # (N, T_H)
+        flips = float((closed[:, 1:] != closed[:, :-1]).sum(axis=1).mean())
+        undecided = float((np.abs(chunk[..., 6]) < 0.5).mean())
+        decide = float((np.sign(chunk[deciding, :, 6]) == np.sign(reference[deciding, :, 6])).mean())
         rows.append({"policy": name, "to_teacher_cm": to_teacher, "gripper_agrees": grip, "to_demo_cm": to_demo,
-                     "spread_first_cm": first, "spread_chunk_cm": whole})
-        print(f"| {name} | {to_teacher:.2f} | {grip:.1%} | {to_demo:.2f} | {first:.2f} / {whole:.2f} |")
+                     "spread_first_cm": first, "spread_chunk_cm": whole, "gripper_flips_per_chunk": flips,
+                     "gripper_undecided": undecided, "gripper_agrees_deciding": decide,
+                     "deciding_windows": int(deciding.sum())})
+        print(f"| {name} | {to_teacher:.2f} | {grip:.1%} | {to_demo:.2f} | {first:.2f} / {whole:.2f} "
+              f"| {flips:.2f} | {undecided:.1%} | {decide:.1%} |")
 
     row(f"teacher DDIM-16 ({args.teacher})", teacher)
     if c.clip_sample:  # the ODE the students are distilled along (teacher_solve) does not clip x̂0
