@@ -40,7 +40,7 @@ headline:
   disturbances:
   - moving
   - jumping
-workers: 1
+workers: 2
 threads: 1
 max_steps: null
 disturbances:
