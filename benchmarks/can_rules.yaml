@@ -21,7 +21,10 @@ calibration: {episodes: 20, confirm_episodes: 140, seed_start: 300000, tolerance
 # sa:policy: SA with the forecaster trained on policy-expectation labels (8 DDIM-16 samples of artifacts/can_policy
 # per demo step, artifacts/can_forecaster_policy); the rows already run are kept (a cell's rows do not depend on
 # which other rules the config lists)
-rules: [fixed, oracle, sa, random, "sa:policy"]
+# dvac added in session 18: its premise (the trace's position variance grows along the chunk) fails on Can's
+# policy as on Lift's (benchmarks/dvac_profile.py --data data/can.hdf5 --policy artifacts/can_policy, rows in
+# results/dvac_profile_can); its calibration is run to see whether it can be held at T_avg 16 here
+rules: [fixed, oracle, sa, random, "sa:policy", dvac]
 rule_options:
   # far 32 (T_H), chosen on Can's calibration seeds by Lift's rule (can_oracle_far.yaml: undisturbed fixed
   # 16/20/24/28/32 scored 0.90/0.88/0.90/0.88/0.85 on 40 seeds, none more than 5 points below 16). 32 meets
