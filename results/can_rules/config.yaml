@@ -9,6 +9,7 @@ rules:
 - sa
 - random
 - sa:policy
+- dvac
 rule_options:
   oracle:
     radius: 0.1
@@ -38,7 +39,7 @@ headline:
   disturbances:
   - moving
   - jumping
-workers: 2
+workers: 1
 threads: 1
 max_steps: null
 disturbances:
