@@ -71,6 +71,11 @@ class Diagnosis:
         return out
 
 
+def near_ratio(att: np.ndarray, near: np.ndarray) -> float:
+    """Mean SA where ``near`` over mean SA elsewhere (NaN when either side is empty)."""
+    return float(att[near].mean() / att[~near].mean()) if near.any() and (~near).any() else float("nan")
+
+
 def compare_with_truth(att: np.ndarray, truth: np.ndarray, kinds: np.ndarray) -> dict[str, float]:
     """Spearman of labels vs truth, and the median label/truth ratio per expert phase kind."""
     from scipy.stats import spearmanr
@@ -102,10 +107,7 @@ def diagnose(models: ScoreModel | CrossFitScores, episodes: list[Episode], names
             masks[kind].append(event_mask(ep.length, events, radius, None if kind == "any" else kind))
     sq = np.concatenate(grads)
     att = np.concatenate(atts)
-    ratios = {}
-    for kind, parts in masks.items():
-        m = np.concatenate(parts)
-        ratios[kind] = float(att[m].mean() / att[~m].mean()) if m.any() and (~m).any() else float("nan")
+    ratios = {kind: near_ratio(att, np.concatenate(parts)) for kind, parts in masks.items()}
     r = models.estimator.report
     result = Diagnosis(r.label_sigma, r.heldout, group_shares(models.features.groups(), sq), ratios,
                        len(episodes), len(att))
@@ -148,9 +150,6 @@ def label_agreement(labels: dict[str, dict[str, np.ndarray]], actions: dict[str,
                 raise ValueError(f"label set {name!r}, {demo}: labels of shape {labels[name][demo].shape}, "
                                  f"the demo has {len(a)} steps")
 
-    def ratio(att: np.ndarray, near: np.ndarray) -> float:
-        return float(att[near].mean() / att[~near].mean()) if near.any() and (~near).any() else float("nan")
-
     rows, near_all = [], []
     for demo, a in actions.items():
         near = event_mask(len(a), gripper_events(a), radius, "grasp")
@@ -159,15 +158,14 @@ def label_agreement(labels: dict[str, dict[str, np.ndarray]], actions: dict[str,
         for x, y in combinations(names, 2):
             row[f"spearman {x}~{y}"] = float(spearmanr(labels[x][demo], labels[y][demo]).statistic)
         for name in names:
-            row[f"near_grasp_ratio {name}"] = ratio(labels[name][demo], near)
+            row[f"near_grasp_ratio {name}"] = near_ratio(labels[name][demo], near)
         rows.append(row)
     near = np.concatenate(near_all)
+    pooled = {name: np.concatenate([labels[name][d] for d in actions]) for name in names}  # (sum T,)
     summary = {"kind": "summary", "demos": len(actions), "steps": int(near.size), "radius": radius}
     for x, y in combinations(names, 2):
-        pooled = spearmanr(np.concatenate([labels[x][d] for d in actions]),
-                           np.concatenate([labels[y][d] for d in actions])).statistic
-        summary[f"spearman {x}~{y}"] = float(pooled)
+        summary[f"spearman {x}~{y}"] = float(spearmanr(pooled[x], pooled[y]).statistic)
         summary[f"spearman {x}~{y} per-demo median"] = float(np.nanmedian([r[f"spearman {x}~{y}"] for r in rows]))
     for name in names:
-        summary[f"near_grasp_ratio {name}"] = ratio(np.concatenate([labels[name][d] for d in actions]), near)
+        summary[f"near_grasp_ratio {name}"] = near_ratio(pooled[name], near)
     return summary, rows

@@ -36,14 +36,23 @@ def plot_demo(data: str | Path, demo: int, labels: str | Path | None = None, out
     twin.step(t, 0.02 + 0.02 * (episode.actions[:, -1] > 0), color="tab:gray", lw=1, ls="--", where="post",
               label="gripper command (closed high)")
     twin.set_ylabel("gripper")
-    for step, kind in gripper_events(episode.actions):
+    return _finish(fig, ax, twin, episode.actions, f"{Path(data).name} {name}: Spatial Attention along the demonstration",
+                   out)
+
+
+def _finish(fig, ax, twin, actions: np.ndarray, title: str, out: str | Path) -> Path:
+    """The grasp/release lines of ``actions`` ``(T, D_a)``, one legend for both axes, the title; saved to ``out``."""
+    import matplotlib.pyplot as plt
+
+    for step, kind in gripper_events(actions):
         ax.axvline(step, color="k", lw=0.6, alpha=0.5)
         ax.text(step, ax.get_ylim()[1], kind, rotation=90, va="top", ha="right", fontsize=7)
-    lines = ax.get_legend_handles_labels()
-    more = twin.get_legend_handles_labels()
-    ax.legend(lines[0] + more[0], lines[1] + more[1], fontsize=7, loc="lower right")
-    ax.set_title(f"{Path(data).name} {name}: Spatial Attention along the demonstration", fontsize=9)
+    lines, names = ax.get_legend_handles_labels()
+    more, more_names = twin.get_legend_handles_labels()
+    ax.legend(lines + more, names + more_names, fontsize=7, loc="lower right")
+    ax.set_title(title, fontsize=9)
     fig.tight_layout()
+    out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out)
     plt.close(fig)
@@ -72,16 +81,4 @@ def plot_label_traces(demo: str, labels: dict[str, np.ndarray], gripper: np.ndar
               label="gripper command (1 closed)")
     twin.set_ylim(-0.1, 3)
     twin.set_yticks([0, 1])
-    for step, kind in gripper_events(gripper[:, None]):
-        ax.axvline(step, color="k", lw=0.6, alpha=0.5)
-        ax.text(step, ax.get_ylim()[1], kind, rotation=90, va="top", ha="right", fontsize=7)
-    lines, names = ax.get_legend_handles_labels()
-    more, more_names = twin.get_legend_handles_labels()
-    ax.legend(lines + more, names + more_names, fontsize=7, loc="lower right")
-    ax.set_title(title or f"{demo}: Spatial Attention along the demonstration", fontsize=9)
-    fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out)
-    plt.close(fig)
-    return out
+    return _finish(fig, ax, twin, gripper[:, None], title or f"{demo}: Spatial Attention along the demonstration", out)
