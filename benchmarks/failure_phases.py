@@ -1,0 +1,188 @@
+"""Where do a policy's failed episodes go wrong? Issue H's question for Can's CP-1 student.
+
+Replays benchmark episodes exactly (same env seed, same sampling generator, fixed T_a, undisturbed,
+``rollout`` itself) while recording the object and the end effector at every step, and sorts each
+episode into the phase it ended in:
+
+- ``never lifted``: the object never rose 3 cm above its starting height;
+- ``dropped``: it was lifted, then came back below 1 cm above its start away from success;
+- ``carried``: lifted and still above the table at the step limit (never released where it counts).
+
+With it, per episode: the step of the first gripper close, the end effector's horizontal offset
+from the object's centre and its height above it at that close (cm), how many times the gripper
+closed while the object was still on the table (grasp attempts), and the executed gripper changes.
+A policy's episodes can be checked against committed rows (``--expect ROWS``: each replayed outcome
+must equal the row's, so the replay is the benchmark's episode). Rows go to ``OUT/rows.jsonl`` with
+the settings in ``OUT/config.json``; a summary per policy is printed::
+
+    .venv/bin/python benchmarks/failure_phases.py --task can --seeds 100000-100099 \\
+        --policy student=artifacts/can_cp_v:cp:1 --policy teacher=artifacts/can_policy_v \\
+        --expect student=results/can_cp_v1/results.jsonl --out results/can_cp_v_phases
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from sahorizon.envs.disturbance import make_env
+from sahorizon.evaluation.jobs import SamplerOverride
+from sahorizon.evaluation.rollout import rollout
+from sahorizon.policies import load_policy
+from sahorizon.progress import ProgressBars, emit
+from sahorizon.rules import FixedSpec
+
+LIFTED, ON_TABLE = 0.03, 0.01  # m above the object's starting height
+
+
+class Recorder:
+    """The env, with every observation and executed action kept (``rollout`` sees the same env)."""
+
+    def __init__(self, env):
+        self.env, self.obs, self.actions = env, [], []
+        self.max_steps = env.max_steps
+
+    def reset(self, seed: int):
+        obs = self.env.reset(seed)
+        self.obs, self.actions = [obs], []
+        return obs
+
+    def step(self, action):
+        result = self.env.step(action)
+        self.actions.append(np.asarray(action, np.float64))
+        self.obs.append(result.obs)
+        return result
+
+
+def phases(obs: list[dict], actions: list[np.ndarray], success: bool) -> dict:
+    """One episode's phase summary from its observations ``T+1 x {key: (D,)}`` and actions ``(T, 7)``."""
+    obj = np.array([o["object"][:3] for o in obs])  # (T+1, 3)
+    eef = np.array([o["robot0_eef_pos"] for o in obs])  # (T+1, 3)
+    grip = np.array([a[-1] for a in actions]) if actions else np.zeros(0)  # (T,) +1 closed
+    rise = obj[:, 2] - obj[0, 2]
+    lifted = np.flatnonzero(rise > LIFTED)
+    closes = np.flatnonzero((grip[1:] > 0) & (grip[:-1] <= 0)) + 1 if len(grip) > 1 else np.zeros(0, int)
+    if len(grip) and grip[0] > 0:
+        closes = np.concatenate([[0], closes])
+    on_table = [int(t) for t in closes if rise[t] < ON_TABLE]
+    first = int(closes[0]) if len(closes) else None
+    row = {"success": bool(success), "steps": len(actions), "lifted": bool(len(lifted)),
+           "first_lift": int(lifted[0]) if len(lifted) else None, "first_close": first,
+           "grasp_attempts": len(on_table), "gripper_changes": int(np.sum(np.diff(np.sign(grip)) != 0)) if len(grip) > 1 else 0}
+    if first is not None:
+        offset = eef[first] - obj[first]
+        row["close_offset_cm"] = round(float(np.linalg.norm(offset[:2])) * 100, 3)
+        row["close_height_cm"] = round(float(offset[2]) * 100, 3)
+    if success:
+        row["phase"] = "success"
+    elif not len(lifted):
+        row["phase"] = "never lifted"
+    elif rise[-1] < ON_TABLE or np.any(rise[lifted[0]:] < ON_TABLE):
+        row["phase"] = "dropped"
+    else:
+        row["phase"] = "carried"
+    return row
+
+
+def parse_policy(text: str) -> tuple[str, str, str | None, int | None]:
+    """``NAME=CKPT[:SAMPLER[:STEPS]]`` -> its parts."""
+    name, sep, rest = text.partition("=")
+    if not sep or not name or not rest:
+        raise SystemExit(f"--policy {text!r}: expected NAME=CHECKPOINT[:SAMPLER[:STEPS]]")
+    parts = rest.split(":")
+    sampler = parts[1] if len(parts) > 1 else None
+    steps = int(parts[2]) if len(parts) > 2 else None
+    return name, parts[0], sampler, steps
+
+
+def parse_seeds(text: str) -> list[int]:
+    first, _, last = text.partition("-")
+    return list(range(int(first), int(last or first) + 1))
+
+
+def expected(path: Path, exec_horizon: int) -> dict[int, bool]:
+    """Seed -> success of the undisturbed fixed-``exec_horizon`` rows in a committed row file."""
+    out = {}
+    for line in path.read_text().splitlines():
+        row = json.loads(line)
+        rule = row.get("spec", {}).get("rule", {})
+        if row.get("spec", {}).get("disturbance", {}).get("kind", "none") == "none" and \
+                rule.get("name") == "fixed" and rule.get("exec_horizon") == exec_horizon:
+            out[int(row["seed"])] = bool(row["success"])
+    return out
+
+
+def summary(name: str, rows: list[dict]) -> list[str]:
+    fails = [r for r in rows if not r["success"]]
+    lines = [f"{name}: {len(rows) - len(fails)} / {len(rows)} succeed"]
+    for phase in ("never lifted", "dropped", "carried"):
+        lines.append(f"  {phase:<13}: {sum(r['phase'] == phase for r in fails)}")
+    for label, group in (("successes", [r for r in rows if r["success"]]), ("failures", fails)):
+        if not group:
+            continue
+        off = [r["close_offset_cm"] for r in group if "close_offset_cm" in r]
+        attempts = [r["grasp_attempts"] for r in group]
+        lines.append(f"  {label}: first-close offset median {np.median(off):.2f} cm (90th pct {np.percentile(off, 90):.2f}),"
+                     f" grasp attempts mean {np.mean(attempts):.2f}, gripper changes mean {np.mean([r['gripper_changes'] for r in group]):.1f}")
+    return lines
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--task", default="can", help="Task (default can).")
+    ap.add_argument("--seeds", default="100000-100099", help="Env seeds FIRST-LAST (default: the test seeds 100000-100099).")
+    ap.add_argument("--policy", action="append", required=True, help="NAME=CHECKPOINT[:SAMPLER[:STEPS]] (repeatable).")
+    ap.add_argument("--exec-horizon", type=int, default=16, help="Fixed T_a (default 16).")
+    ap.add_argument("--expect", action="append", default=[], help="NAME=ROWS: the replay must reproduce these rows' outcomes.")
+    ap.add_argument("--out", type=Path, required=True, help="Folder for rows.jsonl and config.json.")
+    args = ap.parse_args(argv)
+
+    import torch
+    torch.set_num_threads(1)
+    policies = [parse_policy(p) for p in args.policy]
+    expects = {}
+    for text in args.expect:
+        name, _, path = text.partition("=")
+        if not Path(path).is_file():
+            raise SystemExit(f"--expect {text!r}: no row file {path}")
+        expects[name] = expected(Path(path), args.exec_horizon)
+    seeds = parse_seeds(args.seeds)
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "config.json").write_text(json.dumps({k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()}, indent=1))
+    env = Recorder(make_env(args.task))
+    rule = FixedSpec(exec_horizon=args.exec_horizon)
+    all_rows, mismatches = [], 0
+    with (args.out / "rows.jsonl").open("w") as fh:
+        for name, ckpt, sampler, steps in policies:
+            policy = load_policy(ckpt)
+            if sampler is not None or steps is not None:
+                policy = SamplerOverride(policy, sampler, steps)
+            rows = []
+            progress = ProgressBars()
+            for i, seed in enumerate(seeds):
+                result = rollout(env, policy, rule.build(seed), seed)
+                row = {"policy": name, "checkpoint": ckpt, "sampler": sampler, "num_inference_steps": steps, "seed": seed,
+                       **phases(env.obs, env.actions, result.success)}
+                want = expects.get(name, {}).get(seed)
+                if want is not None and want != result.success:
+                    mismatches += 1
+                    row["mismatch"] = True
+                rows.append(row)
+                fh.write(json.dumps(row) + "\n")
+                fh.flush()
+                emit(progress, name, i + 1, len(seeds), f"{sum(r['success'] for r in rows)} succeeded", "episode")
+            all_rows.append((name, rows))
+    for name, rows in all_rows:
+        print("\n".join(summary(name, rows)))
+    if mismatches:
+        print(f"{mismatches} replayed outcomes differ from the --expect rows", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
