@@ -10,7 +10,9 @@ episode into the phase it ended in:
 
 With it, per episode: the step of the first gripper close, the end effector's horizontal offset
 from the object's centre and its height above it at that close (cm), how many times the gripper
-closed while the object was still on the table (grasp attempts), and the executed gripper changes.
+closed while the object was still on the table (grasp attempts), the executed gripper changes, and
+how sharply the first close switches (``close_ramp_steps``: steps from the last command at or below
+-0.9 to the first at or above +0.9; 1 is a clean switch).
 A policy's episodes can be checked against committed rows (``--expect ROWS``: each replayed outcome
 must equal the row's, so the replay is the benchmark's episode). Rows go to ``OUT/rows.jsonl`` with
 the settings in ``OUT/config.json``; a summary per policy is printed::
@@ -37,6 +39,7 @@ from sahorizon.progress import ProgressBars, emit
 from sahorizon.rules import FixedSpec
 
 LIFTED, ON_TABLE = 0.03, 0.01  # m above the object's starting height
+SURE = 0.9  # a gripper command at least this far from 0 is a decided one
 
 
 class Recorder:
@@ -74,6 +77,10 @@ def phases(obs: list[dict], actions: list[np.ndarray], success: bool) -> dict:
            "first_lift": int(lifted[0]) if len(lifted) else None, "first_close": first,
            "grasp_attempts": len(on_table), "gripper_changes": int(np.sum(np.diff(np.sign(grip)) != 0)) if len(grip) > 1 else 0}
     if first is not None:
+        before = np.flatnonzero(grip[:first] <= -SURE)
+        after = np.flatnonzero(grip[first:] >= SURE)
+        if len(before) and len(after):  # steps from the last sure-open command to the first sure-closed one
+            row["close_ramp_steps"] = int(first + after[0] - before[-1])
         offset = eef[first] - obj[first]
         row["close_offset_cm"] = round(float(np.linalg.norm(offset[:2])) * 100, 3)
         row["close_height_cm"] = round(float(offset[2]) * 100, 3)
@@ -126,8 +133,10 @@ def summary(name: str, rows: list[dict]) -> list[str]:
             continue
         off = [r["close_offset_cm"] for r in group if "close_offset_cm" in r]
         attempts = [r["grasp_attempts"] for r in group]
-        lines.append(f"  {label}: first-close offset median {np.median(off):.2f} cm (90th pct {np.percentile(off, 90):.2f}),"
-                     f" grasp attempts mean {np.mean(attempts):.2f}, gripper changes mean {np.mean([r['gripper_changes'] for r in group]):.1f}")
+        ramp = [r["close_ramp_steps"] for r in group if "close_ramp_steps" in r]
+        height = [r["close_height_cm"] for r in group if "close_height_cm" in r]
+        lines.append(f"  {label}: first close {np.median(height):.2f} cm above the object (median), offset median {np.median(off):.2f} cm (90th pct {np.percentile(off, 90):.2f}),"
+                     f" close ramp median {np.median(ramp):.0f} steps, grasp attempts mean {np.mean(attempts):.2f}, gripper changes mean {np.mean([r['gripper_changes'] for r in group]):.1f}")
     return lines
 
 
@@ -139,7 +148,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--exec-horizon", type=int, default=16, help="Fixed T_a (default 16).")
     ap.add_argument("--expect", action="append", default=[], help="NAME=ROWS: the replay must reproduce these rows' outcomes.")
     ap.add_argument("--out", type=Path, required=True, help="Folder for rows.jsonl and config.json.")
+    ap.add_argument("--overwrite", action="store_true", help="Replace OUT's rows if it has some.")
     args = ap.parse_args(argv)
+    if (args.out / "rows.jsonl").exists() and not args.overwrite:
+        raise SystemExit(f"{args.out / 'rows.jsonl'} exists; pass --overwrite to replace it")
 
     import torch
     torch.set_num_threads(1)
