@@ -88,7 +88,7 @@ def phases(obs: list[dict], actions: list[np.ndarray], success: bool) -> dict:
         row["phase"] = "success"
     elif not len(lifted):
         row["phase"] = "never lifted"
-    elif rise[-1] < ON_TABLE or np.any(rise[lifted[0]:] < ON_TABLE):
+    elif np.any(rise[lifted[0]:] < ON_TABLE):
         row["phase"] = "dropped"
     else:
         row["phase"] = "carried"
