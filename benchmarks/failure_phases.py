@@ -1,6 +1,6 @@
 """Where do a policy's failed episodes go wrong? Issue H's question for Can's CP-1 student.
 
-Replays benchmark episodes exactly (same env seed, same sampling generator, fixed T_a, undisturbed,
+Replays benchmark episodes (same env seed, same sampling generator, fixed T_a, undisturbed,
 ``rollout`` itself) while recording the object and the end effector at every step, and sorts each
 episode into the phase it ended in:
 
@@ -14,7 +14,9 @@ closed while the object was still on the table (grasp attempts), the executed gr
 how sharply the first close switches (``close_ramp_steps``: steps from the last command at or below
 -0.9 to the first at or above +0.9; 1 is a clean switch).
 A policy's episodes can be checked against committed rows (``--expect ROWS``: each replayed outcome
-must equal the row's, so the replay is the benchmark's episode). Rows go to ``OUT/rows.jsonl`` with
+must equal the row's; on Can's rows all 200 did, though 9 of them changed the gripper a different
+number of times than their rows say, so a replay is the benchmark's episode in outcome, not always
+step for step). Rows go to ``OUT/rows.jsonl`` with
 the settings in ``OUT/config.json``; a summary per policy is printed::
 
     .venv/bin/python benchmarks/failure_phases.py --task can --seeds 100000-100099 \\
@@ -31,8 +33,11 @@ from pathlib import Path
 
 import numpy as np
 
+from sahorizon.attention.diagnose import gripper_events
+from sahorizon.coherence import gripper_changes
 from sahorizon.envs.disturbance import make_env
 from sahorizon.evaluation.jobs import SamplerOverride
+from sahorizon.evaluation.results import episode_log
 from sahorizon.evaluation.rollout import rollout
 from sahorizon.policies import load_policy
 from sahorizon.progress import ProgressBars, emit
@@ -65,17 +70,16 @@ def phases(obs: list[dict], actions: list[np.ndarray], success: bool) -> dict:
     """One episode's phase summary from its observations ``T+1 x {key: (D,)}`` and actions ``(T, 7)``."""
     obj = np.array([o["object"][:3] for o in obs])  # (T+1, 3)
     eef = np.array([o["robot0_eef_pos"] for o in obs])  # (T+1, 3)
-    grip = np.array([a[-1] for a in actions]) if actions else np.zeros(0)  # (T,) +1 closed
+    acts = np.array(actions)  # (T, 7); a rollout takes at least one step
+    grip = acts[:, -1]  # (T,) > 0 closed
     rise = obj[:, 2] - obj[0, 2]
     lifted = np.flatnonzero(rise > LIFTED)
-    closes = np.flatnonzero((grip[1:] > 0) & (grip[:-1] <= 0)) + 1 if len(grip) > 1 else np.zeros(0, int)
-    if len(grip) and grip[0] > 0:
-        closes = np.concatenate([[0], closes])
+    closes = ([0] if grip[0] > 0 else []) + [t for t, kind in gripper_events(acts) if kind == "grasp"]
     on_table = [int(t) for t in closes if rise[t] < ON_TABLE]
-    first = int(closes[0]) if len(closes) else None
+    first = closes[0] if closes else None
     row = {"success": bool(success), "steps": len(actions), "lifted": bool(len(lifted)),
            "first_lift": int(lifted[0]) if len(lifted) else None, "first_close": first,
-           "grasp_attempts": len(on_table), "gripper_changes": int(np.sum(np.diff(np.sign(grip)) != 0)) if len(grip) > 1 else 0}
+           "grasp_attempts": len(on_table), "gripper_changes": gripper_changes(acts)}
     if first is not None:
         before = np.flatnonzero(grip[:first] <= -SURE)
         after = np.flatnonzero(grip[first:] >= SURE)
@@ -114,12 +118,11 @@ def parse_seeds(text: str) -> list[int]:
 def expected(path: Path, exec_horizon: int) -> dict[int, bool]:
     """Seed -> success of the undisturbed fixed-``exec_horizon`` rows in a committed row file."""
     out = {}
-    for line in path.read_text().splitlines():
-        row = json.loads(line)
-        rule = row.get("spec", {}).get("rule", {})
-        if row.get("spec", {}).get("disturbance", {}).get("kind", "none") == "none" and \
+    for row in episode_log(path.parent, path.name).read():
+        rule = row.spec.get("rule", {})
+        if row.spec.get("disturbance", {}).get("kind", "none") == "none" and \
                 rule.get("name") == "fixed" and rule.get("exec_horizon") == exec_horizon:
-            out[int(row["seed"])] = bool(row["success"])
+            out[row.seed] = row.success
     return out
 
 
