@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import torch
 
+from sahorizon.tasks import LOW_DIM_KEYS, PROPRIO_KEYS
 from tests.conftest import IMAGE_KEYS, IMAGE_SIZE
 
 CAMERAS = ("agentview", "robot0_eye_in_hand")
@@ -30,7 +31,18 @@ def test_checkpoint_holds_the_encoder(vision_run) -> None:
     v = policy.config.vision
     assert (v.cameras, v.image_size, v.crop, v.width) == (CAMERAS, IMAGE_SIZE, IMAGE_SIZE - 8, 16)
     assert policy.spec.cameras == CAMERAS and policy.spec.input_keys[-2:] == IMAGE_KEYS
+    # the object is seen, not given: beside its frames a vision policy reads the robot's state only
+    assert policy.spec.input_keys[:-2] == PROPRIO_KEYS
     assert any(name.startswith("vision.") for name, _ in policy.named_parameters())
+
+
+def test_default_keys_follow_the_modality() -> None:
+    from sahorizon.training.policy import TrainConfig
+
+    assert TrainConfig("d", "o").obs_keys == LOW_DIM_KEYS
+    assert TrainConfig("d", "o", cameras=CAMERAS).obs_keys == PROPRIO_KEYS
+    assert TrainConfig("d", "o", cameras=CAMERAS, obs_keys=LOW_DIM_KEYS).obs_keys == LOW_DIM_KEYS
+    assert TrainConfig.from_dict(TrainConfig("d", "o", cameras=CAMERAS).to_dict()).obs_keys == PROPRIO_KEYS
 
 
 def test_chunks_read_the_frames(vision_run, rendered) -> None:

@@ -50,6 +50,9 @@ def policy(
     camera: Annotated[list[str] | None, typer.Option(help="A vision policy: read this camera's frames "
                                                           "(obs/<camera>_image; repeat the option; `sahorizon "
                                                           "render-images` makes them). Default: low-dim only.")] = None,
+    obs_key: Annotated[list[str] | None, typer.Option(help="Low-dim observation key the policy reads (repeat the "
+                                                           "option). Default: object + robot state, or the robot's "
+                                                           "state only (eef pos, quat, gripper) with --camera.")] = None,
     vision_width: Annotated[int, typer.Option(help="Image encoder's first-stage channels (ResNet-18: 64; "
                                                    "32 is the half-width one; a multiple of 16).")] = 64,
     crop: Annotated[int | None, typer.Option(help="Random-crop size while training (default: the frames' size "
@@ -73,6 +76,7 @@ def policy(
         cfg = TrainConfig(data=str(data), out=str(out), seed=seed, steps=steps, batch_size=batch_size, lr=lr,
                           warmup_steps=warmup_steps, pred_horizon=pred_horizon, obs_horizon=obs_horizon, down_dims=dims, sampler=sampler,
                           prediction_type=prediction_type, cameras=tuple(camera or ()), vision_width=vision_width,
+                          obs_keys=tuple(obs_key) if obs_key else None,
                           crop=crop, eval_every=eval_every, eval_episodes=eval_episodes, eval_workers=eval_workers,
                           exec_horizon=exec_horizon, keep_best=keep_best, save_every=save_every, threads=threads)
     except ValueError as err:

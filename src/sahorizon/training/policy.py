@@ -17,7 +17,7 @@ from sahorizon.policies.diffusion import PREDICTION_TYPES, DiffusionPolicyConfig
 from sahorizon.policies.unet import UNetConfig
 from sahorizon.policies.vision import VisionEncoderConfig
 from sahorizon.progress import Progress
-from sahorizon.tasks import LOW_DIM_KEYS, get_task
+from sahorizon.tasks import LOW_DIM_KEYS, PROPRIO_KEYS, get_task
 from sahorizon.training.loop import LoopConfig, TrainLoop
 from sahorizon.training.run import open_run, run_selected
 
@@ -37,7 +37,7 @@ class TrainConfig:
     down_dims: tuple[int, ...] = (64, 128, 256)  # CPU default; the paper's is (256, 512, 1024)
     sampler: str = "ddim"
     prediction_type: str = "epsilon"  # or "v_prediction" (a consistency student's v teacher) or "sample"
-    obs_keys: tuple[str, ...] = LOW_DIM_KEYS
+    obs_keys: tuple[str, ...] | None = None  # None: LOW_DIM_KEYS, or PROPRIO_KEYS for a vision policy
     cameras: tuple[str, ...] = ()  # a vision policy's cameras (the data's obs/<camera>_image; issue J)
     vision_width: int = 64  # the image encoder's first-stage channels (64: ResNet-18's, 32: half width)
     crop: int | None = None  # random-crop size while training (None: the frames' size - 8, DP's 76 of 84)
@@ -51,6 +51,8 @@ class TrainConfig:
     threads: int = 2
 
     def __post_init__(self) -> None:
+        if self.obs_keys is None:  # a vision policy sees the object; only the robot's state is given to it
+            object.__setattr__(self, "obs_keys", PROPRIO_KEYS if self.cameras else LOW_DIM_KEYS)
         for name in ("batch_size", "obs_horizon", "eval_episodes", "eval_workers", "keep_best",
                      "save_every", "log_every", "threads"):
             if getattr(self, name) < 1:
