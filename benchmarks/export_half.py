@@ -39,10 +39,9 @@ def main() -> None:
     shutil.copy(args.checkpoint / "config.json", args.out / "config.json")
     a, b = load_policy(args.checkpoint), load_policy(args.out)
     obs = {k: np.zeros((1, a.spec.obs_horizon, d), dtype=np.float32) for k, d in dict(a.config.obs_dims).items()}
-    size_px = a.spec.image_size
-    for camera in a.spec.cameras:  # a vision policy: seeded random frames (B, To, H, W, 3) uint8
-        obs[f"{camera}_image"] = np.random.default_rng(0).integers(0, 256, (1, a.spec.obs_horizon, size_px, size_px, 3),
-                                                                   dtype=np.uint8)
+    rng, px = np.random.default_rng(0), a.spec.image_size
+    for camera in a.spec.cameras:  # a vision policy: seeded random frames (B, To, H, W, 3) uint8, one draw per camera
+        obs[f"{camera}_image"] = rng.integers(0, 256, (1, a.spec.obs_horizon, px, px, 3), dtype=np.uint8)
     ca = actions_to_rot6d(a.predict_chunk(obs, generator=torch.Generator().manual_seed(0)).numpy())
     cb = actions_to_rot6d(b.predict_chunk(obs, generator=torch.Generator().manual_seed(0)).numpy())
     size = (args.out / "model.safetensors").stat().st_size / 2**20

@@ -12,10 +12,10 @@ from dataclasses import dataclass
 
 from sahorizon.config import did_you_mean
 
-LOW_DIM_KEYS: tuple[str, ...] = ("object", "robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos")
 # what a vision policy reads beside its cameras: the robot's own state, not the object's (robomimic's
 # image configs and Diffusion Policy's image policies read these three; the object is seen, not given)
 PROPRIO_KEYS: tuple[str, ...] = ("robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos")
+LOW_DIM_KEYS: tuple[str, ...] = ("object", *PROPRIO_KEYS)
 CONTROL_FREQ_HZ = 20
 
 

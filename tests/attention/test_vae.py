@@ -10,6 +10,7 @@ import torch
 from typer.testing import CliRunner
 
 from sahorizon.attention.vae import FrameVAE, FrameVAEConfig
+from sahorizon.tasks import PROPRIO_KEYS
 from tests.conftest import IMAGE_KEYS, IMAGE_SIZE
 
 
@@ -113,7 +114,7 @@ def test_sa_in_the_latent_runs_through_scores_labels_and_forecaster(rendered, tm
     data = tmp_path / "demos.hdf5"
     data.write_bytes(rendered.read_bytes())
     encode_demos(data, tmp_path / "vae")
-    keys = (LATENT_KEY, "robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos")
+    keys = (LATENT_KEY, *PROPRIO_KEYS)
     est = EstimatorConfig(hidden=16, depth=1, steps=10, batch_size=8, threads=1)
     scores = train_scores(ScoreTrainConfig(str(data), str(tmp_path / "scores"), estimator=est,
                                            features=FeatureConfig(keys=keys)))

@@ -109,7 +109,7 @@ def test_sa_in_the_latent_in_closed_loop(vision_run, rendered, tmp_path) -> None
     data = tmp_path / "demos.hdf5"
     data.write_bytes(rendered.read_bytes())
     encode_demos(data, tmp_path / "vae")
-    keys = (LATENT_KEY, "robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos")
+    keys = (LATENT_KEY, *PROPRIO_KEYS)
     train_scores(ScoreTrainConfig(str(data), str(tmp_path / "scores"), features=FeatureConfig(keys=keys),
                                   estimator=EstimatorConfig(hidden=16, depth=1, steps=10, batch_size=8, threads=1)))
     label_demos(data, tmp_path / "scores", tmp_path / "demos.sa.hdf5")
