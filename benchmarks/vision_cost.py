@@ -1,12 +1,13 @@
 """What a vision Diffusion Policy costs on this CPU, per image-encoder width (issue J): one training
-step (forward, backward, AdamW) at a batch of windows, one DDIM-16 chunk at batch 1, and the encoder
-alone on one observation (every camera's frames), with 1 and 2 torch threads.
+step (forward, backward, AdamW) at a batch of windows, one DDIM-16 chunk at batch 1, the encoder
+alone on one observation (every camera's frames), and the frame VAE's latent of one observation (what
+the SA rule adds per chunk for image observations, paper §IV-B), with 1 and 2 torch threads.
 
     .venv/bin/python benchmarks/vision_cost.py --widths 64 32 16 --out results/vision_cost
 
-Lift's low-dim widths, T_H 32, the CPU-default UNet (64/128/256), two cameras at 84 x 84 (crop 76),
+The robot's state keys (a vision policy's default), T_H 32, the CPU-default UNet (64/128/256), two cameras at 84 x 84 (crop 76),
 two frames per observation, random weights and random frames (timing does not depend on what a
-net learned or saw). Medians of ``--repeats`` calls after a warm-up; run it on an otherwise idle
+net learned or saw); the VAE is ``FrameVAEConfig``'s default. Medians of ``--repeats`` calls after a warm-up; run it on an otherwise idle
 machine. ``--out`` writes one JSON row per width and thread count (``rows.jsonl``) and the settings
 (``config.json``).
 """
@@ -22,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-DIMS = {"object": 10, "robot0_eef_pos": 3, "robot0_eef_quat": 4, "robot0_gripper_qpos": 2}
+DIMS = {"robot0_eef_pos": 3, "robot0_eef_quat": 4, "robot0_gripper_qpos": 2}  # tasks.PROPRIO_KEYS
 
 
 def median_s(fn, repeats: int) -> float:
@@ -46,6 +47,7 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=None, help="folder for rows.jsonl and config.json")
     args = parser.parse_args()
 
+    from sahorizon.attention.vae import FrameVAE, FrameVAEConfig
     from sahorizon.data.normalizer import MinMaxNormalizer
     from sahorizon.policies import DiffusionPolicy
     from sahorizon.policies.diffusion import DiffusionPolicyConfig
@@ -61,9 +63,18 @@ def main() -> None:
                   for c in args.cameras}
         return {**low, **frames}
 
+    torch.manual_seed(0)
+    vae = FrameVAE(FrameVAEConfig(cameras=tuple(args.cameras), image_size=args.size)).eval()
+    history = {f"{c}_image": torch.randint(0, 256, (2, args.size, args.size, 3), dtype=torch.uint8)
+               for c in args.cameras}  # (obs_horizon, H, W, 3) per camera
+
+    def latent() -> None:
+        with torch.no_grad():
+            vae.latent(history)
+
     rows = []
     print(f"{'width':>5} {'threads':>7} {'encoder M':>9} {'train step (s)':>14} {'DDIM-16 chunk (ms)':>18} "
-          f"{'encoder (ms)':>12}")
+          f"{'encoder (ms)':>12} {'VAE (ms)':>8}")
     for width in args.widths:
         vision = VisionEncoderConfig(cameras=tuple(args.cameras), image_size=args.size, crop=args.size - 8, width=width)
         torch.manual_seed(0)
@@ -90,10 +101,11 @@ def main() -> None:
             torch.set_num_threads(threads)
             row = {"width": width, "threads": threads, "encoder_params_m": round(encoder_params, 3),
                    "train_step_s": median_s(step, args.repeats), "chunk_ms": median_s(chunk, args.repeats) * 1e3,
-                   "encoder_ms": median_s(encode, args.repeats) * 1e3, "batch_size": args.batch_size}
+                   "encoder_ms": median_s(encode, args.repeats) * 1e3, "vae_ms": median_s(latent, args.repeats) * 1e3,
+                   "batch_size": args.batch_size}
             rows.append(row)
             print(f"{width:5d} {threads:7d} {encoder_params:9.2f} {row['train_step_s']:14.2f} "
-                  f"{row['chunk_ms']:18.1f} {row['encoder_ms']:12.1f}", flush=True)
+                  f"{row['chunk_ms']:18.1f} {row['encoder_ms']:12.1f} {row['vae_ms']:8.1f}", flush=True)
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
         (args.out / "rows.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
