@@ -8,8 +8,10 @@
 For every demo of ``--data`` that both label files hold (``sahorizon attention label`` writes them):
 the Spearman rank correlation of the two sets, pooled over all steps and per demo, and each set's
 mean SA within ``--radius`` steps of the grasp (the gripper command closing) over its mean
-elsewhere. Rows go to ``OUT/results.jsonl`` (a summary row, one row per demo, and a trace row per
-``--plot-demo`` holding both sets along that demo), with the command's settings in
+elsewhere; the same again over the file's ``mask/valid`` demos alone (the score models' held-out
+demos), when it has that mask. Rows go to ``OUT/results.jsonl`` (a summary row for all demos, one
+for the held-out ones, one row per demo, and a trace row per ``--plot-demo`` holding both sets along
+that demo), with the command's settings in
 ``OUT/config.json``; the figure ``docs/<OUT name>_<demo>.png`` is drawn from the trace rows.
 """
 
@@ -82,6 +84,7 @@ def main() -> None:
         common = sorted(set.intersection(*(set(v) for v in labels.values())), key=lambda d: int(d.split("_")[-1]))
         with DemoFile(args.data, obs_keys=()) as f:
             actions = {d: f.load(d).actions for d in common}
+            held_out = [d for d in f.split("valid") if d in actions] if "valid" in f.mask_names else []
     except (OSError, KeyError, ValueError) as e:
         sys.exit(f"label_compare: {e}")
     if not common:
@@ -91,18 +94,23 @@ def main() -> None:
             sys.exit(f"label_compare: --plot-demo {demo} is not among the {len(common)} labelled demos")
     summary, rows = label_agreement(labels, actions, radius=args.radius)
     summary.update(data=args.data.name, labels={n: p.name for n, p in sets.items()})
+    summaries = [summary]
+    if held_out:
+        valid, _ = label_agreement(labels, {d: actions[d] for d in held_out}, radius=args.radius)
+        summaries.append({**valid, "kind": "summary_valid", "data": args.data.name})
     traces = [{"kind": "trace", "data": args.data.name, "demo": d,
                "labels": {n: labels[n][d].round(6).tolist() for n in sets},
                "gripper": actions[d][:, -1].round(3).tolist()} for d in args.plot_demo]
     args.out.mkdir(parents=True, exist_ok=True)
     with open(args.out / "results.jsonl", "w") as fh:
-        for row in [summary, *rows, *traces]:
+        for row in [*summaries, *rows, *traces]:
             fh.write(json.dumps(row) + "\n")
     (args.out / "config.json").write_text(json.dumps(
         {"command": "benchmarks/label_compare.py", "data": str(args.data), "labels": {n: str(p) for n, p in sets.items()},
          "radius": args.radius, "plot_demo": args.plot_demo}, indent=1) + "\n")
-    for key, value in summary.items():
-        print(f"{key}: {value:.3f}" if isinstance(value, float) else f"{key}: {value}")
+    for row in summaries:
+        for key, value in row.items():
+            print(f"{key}: {value:.3f}" if isinstance(value, float) else f"{key}: {value}")
     for path in draw(args.out):
         print(f"figure: {path.relative_to(ROOT)}")
 
