@@ -252,12 +252,14 @@ def test_config_paths_resolve_against_the_config_file(tmp_path, monkeypatch):
     (tmp_path / "configs").mkdir()
     (tmp_path / "elsewhere").mkdir()
     config = tmp_path / "configs" / "b.yaml"
-    config.write_text("out: ../results/b\nrules: [fixed, sa]\n"
+    config.write_text("out: ../results/b\nrules: [fixed, sa]\nrule_options: {sa: {vae: ../runs/v, gamma: 0.5}}\n"
                       "tasks: {lift: {checkpoints: [../runs/p/best], forecaster: ../runs/f}}\n")
     monkeypatch.chdir(tmp_path)
     cfg = BenchmarkConfig.from_yaml(config)
     assert cfg.out == "results/b" and cfg.tasks["lift"].checkpoints == ("runs/p/best",)
     assert cfg.tasks["lift"].forecaster == "runs/f"
+    assert cfg.rule_options["sa"] == {"vae": "runs/v", "gamma": 0.5}  # a model folder, like the forecaster
+    assert cfg.to_dict(relative_to="results/b")["rule_options"]["sa"]["vae"] == "../../runs/v"
     assert cfg.only(checkpoints=["runs/p/best"]).tasks["lift"].checkpoints == ("runs/p/best",)
     monkeypatch.chdir(tmp_path / "elsewhere")  # the same file means the same folders from anywhere
     cfg = BenchmarkConfig.from_yaml(config)
@@ -268,7 +270,8 @@ def test_the_config_beside_the_rows_reads_back_as_the_same_sweep(tmp_path, monke
     import yaml
 
     monkeypatch.chdir(tmp_path)
-    cfg = BenchmarkConfig.from_dict({"out": "results/b", "rules": ["fixed"], "tasks": {"lift": {"checkpoints": ["runs/p"]}}})
+    cfg = BenchmarkConfig.from_dict({"out": "results/b", "rules": ["fixed", "sa"], "rule_options": {"sa": {"vae": "runs/v"}},
+                                     "tasks": {"lift": {"checkpoints": ["runs/p"], "forecaster": "runs/f"}}})
     (tmp_path / "results" / "b").mkdir(parents=True)
     saved = tmp_path / "results" / "b" / "config.yaml"
     saved.write_text(yaml.safe_dump(cfg.to_dict(relative_to="results/b")))

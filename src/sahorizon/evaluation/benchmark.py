@@ -109,15 +109,22 @@ class TaskEntry:
                 if v is not None}
 
 
+MODEL_OPTIONS = ("vae",)  # rule options that name a model folder (the SA rule's frame VAE)
+
+
 def _resolve_paths(data: dict[str, Any], base: Path) -> dict[str, Any]:
-    """``out``, the checkpoints and forecasters of a config file, relative to the file's folder
-    (so a config means the same from any working directory), as project paths."""
+    """``out``, the checkpoints, forecasters and model-folder rule options (``MODEL_OPTIONS``) of a
+    config file, relative to the file's folder (so a config means the same from any working
+    directory), as project paths."""
     def here(p: Any) -> Any:
-        return project_path(os.path.normpath(base / p)) if isinstance(p, str) and not Path(p).is_absolute() else p
+        return project_path(os.path.normpath(base / p)) if isinstance(p, str) and p and not Path(p).is_absolute() else p
 
     data = dict(data)
     if "out" in data:
         data["out"] = here(data["out"])
+    if isinstance(data.get("rule_options"), dict):
+        data["rule_options"] = {rule: {k: here(v) if k in MODEL_OPTIONS else v for k, v in opts.items()}
+                                if isinstance(opts, dict) else opts for rule, opts in data["rule_options"].items()}
     if isinstance(data.get("tasks"), dict):
         tasks = {}
         for name, entry in data["tasks"].items():
@@ -324,7 +331,9 @@ class BenchmarkConfig:
         cal = asdict(self.calibration)
         cal.pop("target_avg_horizon")  # the top-level one, per cell
         return {"out": rel(self.out), "target_avg_horizon": self.target_avg_horizon, "episodes": self.episodes,
-                "seed_start": self.seed_start, "rules": list(self.rules), "rule_options": self.rule_options,
+                "seed_start": self.seed_start, "rules": list(self.rules),
+                "rule_options": {rule: {k: rel(v) if k in MODEL_OPTIONS and v else v for k, v in opts.items()}
+                                 for rule, opts in self.rule_options.items()},
                 "calibration": cal, "protocol": self.protocol, "gamma": self.gamma, "t_min": self.t_min,
                 "pareto": {"exec_horizons": list(self.pareto_exec_horizons),
                            "target_avg_horizons": list(self.pareto_target_avg_horizons)},
