@@ -38,6 +38,32 @@ Findings so far (seed 0 unless noted; all in ``hook_yaw`` / ``tool_tilt`` / ``to
   ends up on the side where the far hole pointed on the table, so the table orientation of the
   wrench (ring end towards +y) favours a hook pointing about -y.
 
+Session 21 (seed 0 unless noted; scratch scripts, not in the tree; nothing below changes the expert yet):
+
+* Hook -y (``hook_yaw = -pi/2``) with the frame grasp tilted: ``top_down(yaw)`` turned by -50 degrees
+  about ``z x d_tip`` (``d_tip`` the rod's tip direction on the table), so that after standing the
+  frame up the hand points down and back at 40 degrees from vertical instead of horizontally at
+  the robot. The frame is assembled on 10/10 seeds (0..9), every joint at least 0.34 rad inside
+  its range. Hook +y needs a steeper tilt (-70 degrees assembles seed 0; -25 and -50 run joints 4-5
+  into their limits) and then the hand touches the frame's bar in the table grasp and its grip when
+  backing off.
+* With hook -y the tool grasp tilted +30 degrees (the default) sweeps ``robot0_link5`` into the bar
+  during the descent to the wrench and turns the frame in the mount; tilted -30 degrees (towards the
+  ring end) nothing touches the frame, the hang pose is reached with the hand pointing +y, margins
+  >= 0.41 rad, and the ring lines up 30 mm before the bar's end within 1.5 mm sideways.
+* **Why the ring stalls at the bar's end (every variant so far):** the ring's collision geometry is
+  eight boxes whose inner faces are 9.7 mm from its centre (``tool_hole1_hc_*``: centres at 12.9 mm,
+  half-thickness 3.2 mm), an octagon 19.4 mm across flats, while the bar's end plus the nub on top
+  of it is 7.5 mm wide and 19.5 mm tall (bar 7.5 mm square, ``frame_hook_frame`` 12 mm above it,
+  7.5 mm long). Threading straight along the bar is a press fit: no ring height clears both. A
+  ring pitched top-first (35 degrees tried) meets the nub with the top boxes' inner corners (the
+  boxes are 7 mm thick along the ring's axis), and at the pitch where the top could pass the nub
+  before the bottom reaches the bar's end (about 50 degrees) the pitched ring's opening (about 7 mm)
+  no longer fits the bar. What remains to try is a hook-on motion, as a person would make: the
+  ring's top over the nub while pitched, then swinging the ring upright while its bottom passes
+  under the bar's end, as one planned path of (position along the bar, height, pitch) checked in
+  simulation.
+
 The tool phase first returns the hand to a top-down pose over the wrench: without it, after a
 hook -x insertion the arm stays wrist-flipped and the tilted grasp is not reached.
 
