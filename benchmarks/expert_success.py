@@ -2,8 +2,8 @@
 
     .venv/bin/python benchmarks/expert_success.py --task tool_hang --episodes 30 --seed 0
 
-For ToolHang it also reports the sub-goal "frame assembled in the stand" at the episode's end,
-since the full task (hanging the tool) is not yet solved by the expert.
+For ToolHang it also reports the sub-goal "frame assembled in the stand" at the episode's end
+(the first half of the task), which tells a failed insertion from a failed hanging.
 """
 
 from __future__ import annotations

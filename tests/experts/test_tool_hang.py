@@ -1,8 +1,6 @@
-"""ToolHang expert: the frame-assembly half of the task.
-
-The wrench-hanging half does not succeed yet on any measured seed (0/10 on seeds 0..9; the
-reach/collision findings are in the module docstring of ``sahorizon.experts.tool_hang``), so
-there is no full-task success test here; this checks the half that works.
+"""ToolHang expert: the whole task (frame stood in its mount, wrench hooked onto the bar and let
+go), within robomimic's 700-step limit. One seed here (an episode is ~600 steps); the success rate
+over 50 seeds is measured by ``benchmarks/expert_success.py --task tool_hang``.
 """
 
 import numpy as np
@@ -13,18 +11,25 @@ from sahorizon.experts.tool_hang import ToolHangExpert
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("seed", [0, 5])
-def test_tool_hang_expert_assembles_frame(seed):
+def test_tool_hang_expert_assembles_the_frame_and_hangs_the_tool():
     env = RobosuiteEnv(EnvConfig("tool_hang"))
     try:
+        seed = 3
         rng = np.random.default_rng([seed, 1])
         obs = env.reset(seed)
-        # ~320 steps covers grasp, stand-up, insertion, release and backing off the frame.
-        for k, action in enumerate(ToolHangExpert().actions(env, obs, rng)):
+        assembled_at = hung_at = None
+        for k, action in enumerate(ToolHangExpert().actions(env, obs, rng), 1):
             assert action.shape == (7,) and np.all(np.isfinite(action))
-            env.step(action)
-            if k + 1 >= 320:
+            step = env.step(action)
+            if assembled_at is None and env.raw._check_frame_assembled():
+                assembled_at = k
+            if step.success:
+                hung_at = k
                 break
-        assert env.raw._check_frame_assembled(), "frame not standing in the mount after release"
+            if k >= env.max_steps:
+                break
+        assert assembled_at is not None, "the frame never stood in the mount"
+        assert hung_at is not None, f"the tool was not hung within {env.max_steps} steps (frame assembled at {assembled_at})"
+        assert assembled_at < hung_at <= env.max_steps
     finally:
         env.close()

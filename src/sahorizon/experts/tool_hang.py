@@ -4,19 +4,29 @@ Geometry that shapes the plan (robosuite 1.5, ``environments/manipulation/tool_h
 
 * The frame lies flat; its vertical rod (with the grip and the cone tip) must go tip-down into a
   1.0 cm square hole (the rod is 0.75 cm square) almost to the bottom of the 15 cm mount.
-* The wrench's hole (about 2.1 cm across) must be threaded over the end of the frame's horizontal
-  bar, past a 1.2 cm nub on top of the bar's end, and left hanging there without the gripper.
-* The hook is assembled pointing +x (away from the robot; ``hook_yaw``). With the frame grasped top-down on its
-  grip, that puts the hand horizontal, pointing -y, during insertion (a comfortable Panda pose).
-* The wrench is grasped with the approach tilted (``tool_tilt``) along its handle, so that while it
-  hangs the hand points back-and-down rather than straight back at the robot.
+* The wrench's hole must go over the end of the frame's horizontal bar, past a 1.2 cm nub on top
+  of the bar's end, and be left hanging there without the gripper. Its collision shape is an
+  octagon of boxes 19.4 mm across flats, the bar's end with the nub 19.5 mm tall: it cannot be
+  slid straight on (see the session 21 findings below), so it is hooked on.
 
-Status (measured): the frame phase assembles the frame on seeds 0..29 (hook +x; re-measured
-10/10 on seeds 0..9 after the last change); the wrench
-phase does not hang it yet (0/10 full successes on seeds 0..9 with the settings here: the ring
-stalls short of the bar's end and the wrench drops onto the table after release).
+The strategy (session 21; measured with ``benchmarks/expert_success.py --task tool_hang``: 10/10 on
+seeds 0..9, mean length 622 of the 700 steps):
 
-Findings so far (seed 0 unless noted; all in ``hook_yaw`` / ``tool_tilt`` / ``tool_grasp_shift``):
+* The hook is assembled pointing -y (``hook_yaw``), towards the side where the wrench lies. The frame
+  is grasped with the approach turned 50 degrees from top-down about ``z x d_tip`` (``frame_tilt``), so
+  that once the frame stands the hand points down and back at 40 degrees from vertical, well inside
+  every joint's range.
+* The wrench is grasped with the approach tilted 30 degrees towards its ring end (``tool_tilt``), which
+  keeps the forearm off the standing frame; while the wrench is held at the bar the hand points +y.
+* Hooking on, as a person would: the ring pitched 50 degrees top-first (``ring_pitch``) is lined up
+  off the bar's end with its centre 14 mm above the bar's centre line (``ring_over``; its top boxes
+  clear the nub), moved in until the top's inner face is past the nub (``pivot_along``) while the
+  bottom is still off the end, lowered until the top rests just above the bar, swung upright about
+  that point (the bottom passes under the bar's end), slid along the bar and let go. The
+  settle-and-correct step before it (``corrections``) puts the ring within about a millimetre, and
+  every later waypoint keeps that correction.
+
+Findings before that strategy (seed 0 unless noted; hook +x, the straight threading):
 
 * Hook +x, 30 degree tilt (the defaults): grasp is clear of the frame, but the hang pose is at the
   edge of reach (joints 2 and 4 near their limits); the ring stalls about 1.5 cm outside the end.
@@ -38,7 +48,7 @@ Findings so far (seed 0 unless noted; all in ``hook_yaw`` / ``tool_tilt`` / ``to
   ends up on the side where the far hole pointed on the table, so the table orientation of the
   wrench (ring end towards +y) favours a hook pointing about -y.
 
-Session 21 (seed 0 unless noted; scratch scripts, not in the tree; nothing below changes the expert yet):
+Session 21, how the strategy was found (seed 0 unless noted; scratch scripts, not in the tree):
 
 * Hook -y (``hook_yaw = -pi/2``) with the frame grasp tilted: ``top_down(yaw)`` turned by -50 degrees
   about ``z x d_tip`` (``d_tip`` the rod's tip direction on the table), so that after standing the
@@ -59,10 +69,9 @@ Session 21 (seed 0 unless noted; scratch scripts, not in the tree; nothing below
   ring pitched top-first (35 degrees tried) meets the nub with the top boxes' inner corners (the
   boxes are 7 mm thick along the ring's axis), and at the pitch where the top could pass the nub
   before the bottom reaches the bar's end (about 50 degrees) the pitched ring's opening (about 7 mm)
-  no longer fits the bar. What remains to try is a hook-on motion, as a person would make: the
-  ring's top over the nub while pitched, then swinging the ring upright while its bottom passes
-  under the bar's end, as one planned path of (position along the bar, height, pitch) checked in
-  simulation.
+  no longer fits the bar. Hence the hook-on motion above: pitched to pass the nub, then swung
+  upright about the ring's top while its bottom passes under the bar's end (4/4 on seeds 0..3 in
+  the scratch version, then 10/10 in this module).
 
 The tool phase first returns the hand to a top-down pose over the wrench: without it, after a
 hook -x insertion the arm stays wrist-flipped and the tilted grasp is not reached.
@@ -124,17 +133,23 @@ class ToolHangExpert(Expert):
     task = "tool_hang"
     # frame
     frame_grip_local = np.array([0.04375, 0.0, 0.05625])  # grip centre in the frame body
-    hook_yaw = 0.0  # world direction the assembled hook's bar points
+    hook_yaw = -np.pi / 2  # world direction the assembled hook's bar points (-y: towards the wrench's side)
+    frame_tilt = np.radians(-50)  # frame grasp turned from top-down about z x d_tip (hand down and back once standing)
     frame_lift_height = 1.06  # world z of the gripper after picking the frame up
     insert_clearance = 0.025  # tip above the mount's rim before going in
     insert_depth = 0.006  # tip height above the stand's base plate at the end of the insertion
     insert_speed = (0.03, 0.045)  # m/s, slow: 1.25 mm of play in a 15 cm deep hole
     # tool
-    tool_tilt = np.radians(30)  # grasp approach tilted from vertical along the handle
+    tool_tilt = np.radians(-30)  # grasp approach tilted from vertical along the handle (towards the ring end)
     tool_grasp_shift = 0.0  # grasp point along the handle from the grip's centre, towards the small end
-    ring_raise = 0.006  # ring centre above the bar's centre line while threading (clears the nub)
-    thread_out = 0.03  # ring centre before the bar's end when lined up
-    thread_in = (0.03, 0.045)  # how far past the bar's end the ring is pushed
+    # hooking the ring on (see the docstring): pitched top-first over the nub, lowered, swung upright
+    ring_pitch = np.radians(50)  # ring's top leaning inward along the bar while it passes the nub
+    ring_over = 0.014  # ring centre above the bar's centre line while its top passes over the nub
+    ring_inner = 0.0097  # the ring's collision octagon: inner faces' distance from its centre
+    pivot_along = 0.012  # where the ring's top rests (past the bar's end) while it swings upright
+    line_up = 0.03  # ring centre before the bar's end when lined up
+    thread_in = (0.015, 0.03)  # how far past the bar's end the upright ring is slid
+    pivot_steps = 2
     corrections = 3
 
     # ------------------------------------------------------------------ helpers
@@ -160,7 +175,9 @@ class ToolHangExpert(Expert):
         f_pos, f_rot = body_pose(env, "frame_root")
         yaw = self._frame_yaw(f_rot) + rng.normal(0.0, 0.5 * n.grasp_yaw_std)
         grasp = f_pos + f_rot.apply(self.frame_grip_local)
-        above = Pose(np.r_[grasp[:2], grasp[2] + 0.10 + rng.uniform(-0.02, 0.03)], top_down(yaw))
+        rot = self._frame_grasp_rot(env, yaw)
+        approach = rot.apply([0.0, 0.0, 1.0])
+        above = Pose(grasp - approach * (0.12 + rng.uniform(-0.02, 0.03)) + [0.0, 0.0, 0.03], rot)
         yield self.move(above, GRIPPER_OPEN, "transit")
 
         # Now that the frame has settled on the table, plan the grasp from where it lies.
@@ -169,15 +186,16 @@ class ToolHangExpert(Expert):
         along = f_rot.apply([0.0, 0.0, 1.0]) * rng.normal(0.0, n.grasp_offset_std)
         grasp = f_pos + f_rot.apply(self.frame_grip_local) + along + self.motion.contact_offset()
         grasp[2] += 0.004
-        rot = top_down(yaw)
-        yield self.move(Pose(grasp + [0, 0, 0.04], rot), GRIPPER_OPEN, "contact")
+        rot = self._frame_grasp_rot(env, yaw)
+        approach = rot.apply([0.0, 0.0, 1.0])
+        yield self.move(Pose(grasp - approach * 0.04, rot), GRIPPER_OPEN, "contact")
         yield self.move(Pose(grasp, rot), GRIPPER_OPEN, "contact")
         yield self.grip(GRIPPER_CLOSED, steps=int(rng.integers(8, 12)))
         lift = Pose(np.r_[grasp[:2] + rng.normal(0, 0.01, 2), self.frame_lift_height + rng.uniform(-0.02, 0.02)],
                     rot)
         yield self.move(lift, GRIPPER_CLOSED, "transit", via=False)
 
-        # Frame in hand: stand it up over the mount (hook pointing +x, tip down).
+        # Frame in hand: stand it up over the mount (hook along hook_yaw, tip down).
         hole = self._hole_center(env)
         hook = np.array([np.cos(self.hook_yaw), np.sin(self.hook_yaw), 0.0])
         goal_rot = _frame_rot(UP, -hook)  # frame z up, frame x = -hook direction
@@ -227,29 +245,45 @@ class ToolHangExpert(Expert):
         lift = Pose(g_pos + np.r_[rng.normal(0, 0.01, 2), 0.12 + rng.uniform(-0.01, 0.02)], rot)
         yield self.move(lift, GRIPPER_CLOSED, "transit", via=False)
 
-        # Line the wrench's hole up with the hook's bar, just off its end.
-        hang, inter = _site(env, "frame_hang_site"), _site(env, "frame_intersection_site")
-        inward = (inter - hang) / np.linalg.norm(inter - hang)
-        bar_up = body_pose(env, "frame_root")[1].apply([0.0, 0.0, 1.0])
-        bar_up = bar_up - np.dot(bar_up, inward) * inward
-        bar_up /= np.linalg.norm(bar_up)
-        # wrench x (handle, towards the far end) hangs down; its hole axis runs along the bar, outwards
-        goal_rot = _frame_rot(-inward, -bar_up)
+        # Line the wrench's hole up with the hook's bar, just off its end, pitched top-first.
+        hang, inward, bar_up = self._bar(env)
+        upright = _frame_rot(-inward, -bar_up)  # wrench x (handle) hangs down; hole axis along the bar, outwards
+        side = np.cross(bar_up, inward)
+
+        def ring_rot(pitch: float) -> Rotation:  # the ring's top turned inward by ``pitch``
+            return Rotation.from_rotvec(side * pitch) * upright
+
+        def ring_at(along: float, height: float) -> np.ndarray:  # along the bar from its end, above its centre line
+            return hang + inward * along + bar_up * height
+
         rel = self._tool_rel(env)
-        ring0 = hang + bar_up * self.ring_raise
-        far = ring0 - inward * (self.thread_out + 0.05 + rng.uniform(0.0, 0.03)) + bar_up * rng.uniform(0.01, 0.03)
-        yield self.move(self._tool_goal(far, goal_rot, rel), GRIPPER_CLOSED, "transit")
-        pre = ring0 - inward * self.thread_out
-        yield self.move(self._tool_goal(pre, goal_rot, rel), GRIPPER_CLOSED, "contact")
+        pitch, r = self.ring_pitch, self.ring_inner
+        far = ring_at(-self.line_up - 0.06 - rng.uniform(0.0, 0.03), self.ring_over + rng.uniform(0.01, 0.03))
+        yield self.move(self._tool_goal(far, ring_rot(pitch), rel), GRIPPER_CLOSED, "transit")
+        pre = ring_at(-self.line_up, self.ring_over)
+        yield self.move(self._tool_goal(pre, ring_rot(pitch), rel), GRIPPER_CLOSED, "contact")
         yield from self._settle_and_correct(
-            env, rng, lambda: _site(env, "tool_hole1_center"), pre, goal_rot,
+            env, rng, lambda: _site(env, "tool_hole1_center"), pre, ring_rot(pitch),
             lambda: body_pose(env, "tool_root")[1], GRIPPER_CLOSED)
-        # Thread it on, let it down onto the bar, let go.
-        push = inward * (self.thread_out + rng.uniform(*self.thread_in))
-        yield self.move(Pose(self.target.pos + push, self.target.rot), GRIPPER_CLOSED, "contact",
-                        speed=rng.uniform(0.03, 0.045))
-        yield self.move(Pose(self.target.pos - bar_up * 0.008, self.target.rot), GRIPPER_CLOSED, "contact",
-                        speed=0.03)
+        offset = self.target.pos - self._tool_goal(pre, ring_rot(pitch), rel).pos  # the corrections, kept
+
+        def hand(along: float, height: float, p: float) -> Pose:
+            goal = self._tool_goal(ring_at(along, height), ring_rot(p), rel)
+            return Pose(goal.pos + offset, goal.rot)
+
+        # The ring's top over the nub (its bottom still off the bar's end), then down until the top
+        # rests just above the bar, then swung upright about that point (the bottom passes under
+        # the bar's end), then slid along the bar and let go.
+        top = 0.00375 + 0.001  # bar half-thickness plus a millimetre
+        yield self.move(hand(self.pivot_along - r * np.sin(pitch), self.ring_over, pitch), GRIPPER_CLOSED, "contact",
+                        speed=rng.uniform(0.025, 0.035))
+        yield self.move(hand(self.pivot_along - r * np.sin(pitch), top - r * np.cos(pitch), pitch), GRIPPER_CLOSED,
+                        "contact", speed=0.03)
+        for p in np.linspace(pitch, 0.0, self.pivot_steps + 1)[1:]:
+            yield self.move(hand(self.pivot_along - r * np.sin(p), top - r * np.cos(p), p), GRIPPER_CLOSED, "contact",
+                            speed=0.03)
+        yield self.move(hand(self.pivot_along + rng.uniform(*self.thread_in), top - r - 0.0005, 0.0), GRIPPER_CLOSED,
+                        "contact", speed=rng.uniform(0.03, 0.045))
         yield self.grip(GRIPPER_OPEN, steps=int(rng.integers(8, 12)))
         approach = self.target.rot.apply([0.0, 0.0, 1.0])
         back = Pose(self.target.pos - approach * rng.uniform(0.06, 0.08), self.target.rot)
@@ -262,9 +296,27 @@ class ToolHangExpert(Expert):
     @staticmethod
     def _frame_yaw(f_rot: Rotation) -> float:
         # Fingers close across the grip, along the frame's x axis, which lies flat on the table;
-        # pick the sign that later leaves the wrist well inside its range (hand pointing -y).
+        # pick the sign that later leaves the wrist well inside its range (with frame_tilt: hand down and back).
         x_axis = f_rot.apply([1.0, 0.0, 0.0])
         return float(np.arctan2(x_axis[1], x_axis[0]))
+
+    def _frame_grasp_rot(self, env: RobosuiteEnv, yaw: float) -> Rotation:
+        """``top_down(yaw)`` turned by ``frame_tilt`` about ``z x d_tip`` (``d_tip``: the rod's tip
+        direction on the table), so that the frame stood up puts the hand pointing down and back."""
+        d_tip = _site(env, "frame_tip_site") - _site(env, "frame_intersection_site")
+        d_tip[2] = 0.0
+        axis = np.cross(UP, d_tip / np.linalg.norm(d_tip))
+        return Rotation.from_rotvec(axis / np.linalg.norm(axis) * self.frame_tilt) * top_down(yaw)
+
+    @staticmethod
+    def _bar(env: RobosuiteEnv) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The hook bar's end (on its centre line), the unit vector from the end inward, and the unit
+        vector up across the bar (the frame's z, orthogonal to the bar)."""
+        hang, inter = _site(env, "frame_hang_site"), _site(env, "frame_intersection_site")
+        inward = (inter - hang) / np.linalg.norm(inter - hang)
+        bar_up = body_pose(env, "frame_root")[1].apply([0.0, 0.0, 1.0])
+        bar_up = bar_up - np.dot(bar_up, inward) * inward
+        return hang, inward, bar_up / np.linalg.norm(bar_up)
 
     @staticmethod
     def _hole_center(env: RobosuiteEnv) -> np.ndarray:
