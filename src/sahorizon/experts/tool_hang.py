@@ -9,8 +9,8 @@ Geometry that shapes the plan (robosuite 1.5, ``environments/manipulation/tool_h
   octagon of boxes 19.4 mm across flats, the bar's end with the nub 19.5 mm tall: it cannot be
   slid straight on (see the session 21 findings below), so it is hooked on.
 
-The strategy (session 21; measured with ``benchmarks/expert_success.py --task tool_hang``: 10/10 on
-seeds 0..9, mean length 622 of the 700 steps):
+The strategy (session 21; measured with ``benchmarks/expert_success.py --task tool_hang --episodes 50``:
+50/50 on seeds 0..49, mean length 625 of the 700 steps):
 
 * The hook is assembled pointing -y (``hook_yaw``), towards the side where the wrench lies. The frame
   is grasped with the approach turned 50 degrees from top-down about ``z x d_tip`` (``frame_tilt``), so
