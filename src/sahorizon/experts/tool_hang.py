@@ -275,13 +275,14 @@ class ToolHangExpert(Expert):
         # rests just above the bar, then swung upright about that point (the bottom passes under
         # the bar's end), then slid along the bar and let go.
         top = 0.00375 + 0.001  # bar half-thickness plus a millimetre
+
+        def resting(p: float) -> Pose:  # pitched by ``p`` with the ring's top at pivot_along, just above the bar
+            return hand(self.pivot_along - r * np.sin(p), top - r * np.cos(p), p)
+
         yield self.move(hand(self.pivot_along - r * np.sin(pitch), self.ring_over, pitch), GRIPPER_CLOSED, "contact",
                         speed=rng.uniform(0.025, 0.035))
-        yield self.move(hand(self.pivot_along - r * np.sin(pitch), top - r * np.cos(pitch), pitch), GRIPPER_CLOSED,
-                        "contact", speed=0.03)
-        for p in np.linspace(pitch, 0.0, self.pivot_steps + 1)[1:]:
-            yield self.move(hand(self.pivot_along - r * np.sin(p), top - r * np.cos(p), p), GRIPPER_CLOSED, "contact",
-                            speed=0.03)
+        for p in np.linspace(pitch, 0.0, self.pivot_steps + 1):  # lowered onto the bar, then swung upright
+            yield self.move(resting(p), GRIPPER_CLOSED, "contact", speed=0.03)
         yield self.move(hand(self.pivot_along + rng.uniform(*self.thread_in), top - r - 0.0005, 0.0), GRIPPER_CLOSED,
                         "contact", speed=rng.uniform(0.03, 0.045))
         yield self.grip(GRIPPER_OPEN, steps=int(rng.integers(8, 12)))
