@@ -240,6 +240,8 @@ def test_a_new_rule_is_one_class_and_one_mapping_entry(tiny_sa_run, tmp_path, mo
     ({"pareto": {"exec_horizons": [4, "8"]}}, "pareto.exec_horizons: expected a list of whole numbers"),
     ({"max_steps": True}, "max_steps: expected a whole number or nothing (null), got True"),
     ({"rule_options": {"fixed": {"horizon": 4}}}, "rule_options.fixed.horizon: unknown setting"),
+    ({"backend": "rya"}, "unknown backend 'rya' (did you mean 'ray'?)"),
+    ({"backend": {"kind": "ray", "adress": "h:1"}}, "backend: expected local, ray or {kind: ray, address: HOST:PORT}"),
 ])
 def test_yaml_values_of_the_wrong_type_are_named(extra, message):
     data = {"out": "x", "rules": ["fixed"], "tasks": {"lift": {"checkpoints": ["c"]}}, **extra}
@@ -271,6 +273,7 @@ def test_the_config_beside_the_rows_reads_back_as_the_same_sweep(tmp_path, monke
 
     monkeypatch.chdir(tmp_path)
     cfg = BenchmarkConfig.from_dict({"out": "results/b", "rules": ["fixed", "sa"], "rule_options": {"sa": {"vae": "runs/v"}},
+                                     "backend": {"kind": "ray", "address": "127.0.0.1:6379"},
                                      "tasks": {"lift": {"checkpoints": ["runs/p"], "forecaster": "runs/f"}}})
     (tmp_path / "results" / "b").mkdir(parents=True)
     saved = tmp_path / "results" / "b" / "config.yaml"

@@ -10,6 +10,23 @@ import typer
 
 from sahorizon.progress import ProgressBars, ProgressEvent
 
+BackendOpt = Annotated[str | None, typer.Option(
+    help="Where episodes run: local (worker processes, the default) or ray (`pip install 'sahorizon[ray]'`).")]
+AddressOpt = Annotated[str | None, typer.Option(
+    help="With --backend ray: a running cluster, 'auto' or HOST:PORT (default: start a Ray on this machine).")]
+
+
+def parse_backend(backend: str | None, address: str | None):
+    """The backend the --backend/--address options name (None: neither given)."""
+    from sahorizon.evaluation.backends import Backend
+
+    if backend is None and address is None:
+        return None
+    try:
+        return Backend(backend or ("ray" if address else "local"), address)
+    except ValueError as err:
+        raise typer.BadParameter(str(err)) from None
+
 
 def calibrate(
     checkpoint: Annotated[Path, typer.Option(help="Policy checkpoint folder.")],
@@ -32,6 +49,8 @@ def calibrate(
                                           "episode re-run until its own mean T_a is on target; writes those runs).")] = "global",
     workers: Annotated[int, typer.Option(help="Parallel worker processes.")] = 1,
     threads: Annotated[int, typer.Option(help="torch threads per worker.")] = 1,
+    backend: BackendOpt = None,
+    address: AddressOpt = None,
     out: Annotated[Path | None, typer.Option(help="Where to save (default: CHECKPOINT/../calibrations/"
                                                   "<task>_<disturbance>_tavg<T_avg>[_per-episode].json[l]).")] = None,
 ) -> None:
@@ -44,6 +63,7 @@ def calibrate(
     from sahorizon.model_dir import write_text_atomic
     from sahorizon.rules import SASpec
 
+    where = parse_backend(backend, address)
     try:
         dist = DisturbanceConfig(disturbance, trigger_distance, speed, magnitude, disturbance_seed)
         cfg = CalibrationConfig(target_avg_horizon, tolerance, initial_c_att=initial_c_att, episodes=episodes,
@@ -65,8 +85,8 @@ def calibrate(
         return
     try:
         with ProgressBars() as bars:
-            result = run(spec, cfg, workers, threads, bars, "bisect C_att")
-    except (FileNotFoundError, KeyError, ValueError) as err:
+            result = run(spec, cfg, workers, threads, bars, "bisect C_att", **({"backend": where} if where else {}))
+    except (FileNotFoundError, KeyError, RuntimeError, ValueError) as err:
         typer.echo(f"error: {err}", err=True)
         raise typer.Exit(2) from None
     path = out or checkpoint.resolve().parent / "calibrations" / f"{stem}.json"
@@ -87,6 +107,9 @@ def benchmark(
     config: Annotated[Path, typer.Option(help="Benchmark YAML (see benchmarks/lift_can.yaml).")],
     episodes: Annotated[int | None, typer.Option(help="Override the config's test episodes per cell.")] = None,
     workers: Annotated[int | None, typer.Option(help="Override the config's worker processes.")] = None,
+    backend: Annotated[str | None, typer.Option(help="Override the config's backend: local or ray "
+                                                     "(`pip install 'sahorizon[ray]'`).")] = None,
+    address: AddressOpt = None,
     out: Annotated[Path | None, typer.Option(help="Override the config's output folder.")] = None,
     task: Annotated[list[str] | None, typer.Option(help="Run only these of the config's tasks (repeatable).")] = None,
     checkpoint: Annotated[list[str] | None, typer.Option(
@@ -105,8 +128,8 @@ def benchmark(
 
     try:
         cfg = BenchmarkConfig.from_yaml(config)
-        overrides = {k: v for k, v in (("episodes", episodes), ("workers", workers),
-                                       ("out", str(out) if out else None)) if v is not None}
+        overrides = {k: v for k, v in (("episodes", episodes), ("workers", workers), ("out", str(out) if out else None),
+                                       ("backend", parse_backend(backend, address))) if v is not None}
         sweep = cfg = replace(cfg, **overrides)
         if task or checkpoint or disturbance or rule:
             try:  # narrowed whole: the headline keeps only the disturbances that stay

@@ -7,6 +7,8 @@ from typing import Annotated
 
 import typer
 
+from sahorizon.cli.benchmark import AddressOpt, BackendOpt, parse_backend
+from sahorizon.evaluation.backends import LOCAL
 from sahorizon.progress import ProgressBars
 
 
@@ -20,6 +22,8 @@ def evaluate(
     seed_start: Annotated[int, typer.Option(help="First test seed (demos use 0+, selection 200000+).")] = 100_000,
     workers: Annotated[int, typer.Option(help="Parallel worker processes.")] = 1,
     threads: Annotated[int, typer.Option(help="torch threads per worker.")] = 1,
+    backend: BackendOpt = None,
+    address: AddressOpt = None,
     sampler: Annotated[str | None, typer.Option(
         help="Override the checkpoint's sampler: ddim or ddpm (a diffusion policy), cp (a consistency policy).")] = None,
     num_inference_steps: Annotated[int | None, typer.Option(help="Override DDIM steps, or a consistency policy's jumps (1 or 3).")] = None,
@@ -36,17 +40,17 @@ def evaluate(
 
     if remote is not None:
         if checkpoint is not None or exec_horizon is not None or sampler is not None \
-                or num_inference_steps is not None or workers != 1 or out is None:
+                or num_inference_steps is not None or workers != 1 or backend or address or out is None:
             raise typer.BadParameter("with --remote the server chooses policy, sampler and T_a, one episode at a "
                                      "time: give --out, not --checkpoint, --exec-horizon, --sampler, "
-                                     "--num-inference-steps or --workers")
+                                     "--num-inference-steps, --workers or --backend")
         _remote(remote, task, episodes, seed_start, out, overwrite, max_steps)
         return
     if checkpoint is None or exec_horizon is None:
         raise typer.BadParameter("give --checkpoint and --exec-horizon (or --remote URL)")
     try:
         cfg = EvalConfig(checkpoint, task, exec_horizon, episodes, seed_start, workers, threads, sampler,
-                         num_inference_steps, max_steps)
+                         num_inference_steps, max_steps, parse_backend(backend, address) or LOCAL)
     except (KeyError, ValueError) as err:
         raise typer.BadParameter(str(err)) from None
     if out is None:

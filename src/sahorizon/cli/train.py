@@ -96,6 +96,10 @@ def _run(train: Callable[[ProgressBars], Any], out: Path) -> None:
     except (FileExistsError, FileNotFoundError, ValueError) as err:  # CheckpointError is a ValueError
         typer.echo(f"error: {err}", err=True)
         raise typer.Exit(2) from None
+    from sahorizon.training.distributed import is_main
+
+    if not is_main():  # a data-parallel run (torchrun): rank 0 reports
+        return
     typer.echo(f"{result.out}: {result.steps} steps in {result.seconds:.0f} s, final loss {result.final_loss:.4f}")
     for row in result.best:
         typer.echo(f"  step {row['step']}: selection success {row['success_rate']:.0%}")

@@ -44,6 +44,10 @@ Example config (``benchmarks/lift_can.yaml`` is the README's)::
     tasks:
       lift: {forecaster: runs/lift_forecaster, checkpoints: [runs/lift_ddim_s0/best, runs/lift_ddim_s1/best]}
 
+``workers`` × ``threads``: the processes episodes run on; ``backend: ray`` (or ``{kind: ray,
+address: HOST:PORT}``) runs them as tasks on a Ray cluster instead (:mod:`.backends`); the rows
+are the same on either.
+
 A task entry may add ``sampler`` and ``num_inference_steps`` to sample its checkpoints otherwise
 than their own default (``{sampler: cp, num_inference_steps: 3}``: CP-3 from a consistency
 checkpoint that samples CP-1 by default); the rows' ``spec`` records them.
@@ -52,7 +56,6 @@ checkpoint that samples CP-1 by default); the rows' ``spec`` records them.
 from __future__ import annotations
 
 import json
-import multiprocessing as mp
 import os
 import warnings
 from collections import defaultdict
@@ -66,6 +69,7 @@ from sahorizon.envs.disturbance import DisturbanceConfig
 from sahorizon.evaluation.calibrate import (NEVER, PROTOCOLS, CalibrationConfig, calibrate, calibrate_per_episode,
                                             calibration_key, current_rows, latest)
 from sahorizon.evaluation.evaluate import TEST_SEED_START
+from sahorizon.evaluation.backends import LOCAL, Backend
 from sahorizon.evaluation.jobs import EpisodeSpec, run_specs
 from sahorizon.evaluation.results import (Calibration, CalibrationKey, CalibrationRow, CellKey, EpisodeRow, RowLog,
                                           calibration_log, episode_log)
@@ -160,6 +164,7 @@ class BenchmarkConfig:
     t_min: int = 1
     workers: int = 1
     threads: int = 1
+    backend: Backend = LOCAL  # where episodes run (YAML: local, ray or {kind: ray, address: HOST:PORT})
     max_steps: int | None = None  # None: each task's episode limit (shorter only for smoke runs)
     # the headline pairs (every rule at T_avg, in these disturbances) get more test episodes, the same
     # seeds for every rule, so their paired half-width reaches the one wanted (stats.episodes_for_half_width)
@@ -229,7 +234,9 @@ class BenchmarkConfig:
             raise ValueError(f"unknown benchmark settings {sorted(unknown)}; known: {sorted(known)}")
         data.pop("name", None)
         check_types(cls, {k: v for k, v in data.items()
-                          if k not in ("tasks", "disturbances", "coherence", "calibration", "rules")})
+                          if k not in ("tasks", "disturbances", "coherence", "calibration", "rules", "backend")})
+        if "backend" in data:
+            data["backend"] = Backend.parse(data["backend"])
         tasks = {}
         raw_tasks = data.pop("tasks", None) or {}
         if not isinstance(raw_tasks, dict):
@@ -339,7 +346,8 @@ class BenchmarkConfig:
                            "target_avg_horizons": list(self.pareto_target_avg_horizons)},
                 **({"headline": {"episodes": self.headline_episodes, "disturbances": list(self.headline_disturbances)}}
                    if self.headline_disturbances else {}),
-                "workers": self.workers, "threads": self.threads, "max_steps": self.max_steps,
+                "workers": self.workers, "threads": self.threads, "backend": self.backend.to_dict(),
+                "max_steps": self.max_steps,
                 "disturbances": {name: d.to_dict() for name, d in self.disturbances.items()},
                 "coherence": {name: c.to_dict() for name, c in self.coherence.items()},
                 "tasks": {name: {"checkpoints": [rel(c) for c in e.checkpoints], "forecaster": rel(e.forecaster),
@@ -475,7 +483,8 @@ def run_calibrations(cfg: BenchmarkConfig, progress: Progress | None = None,
         elif known:  # same forecaster: start near a threshold already found (scaled by T_avg) rather than at 1
             cal_cfg = replace(cal_cfg, initial_c_att=known[-1].c_att * cell.horizon / known[-1].target_avg_horizon)
         result = calibrate(spec, cal_cfg, cfg.workers, cfg.threads, progress, "calibration tries",
-                           earlier=stale if same_rule else None, store=episode_log(cfg.out, CALIBRATION_EPISODES))
+                           earlier=stale if same_rule else None, store=episode_log(cfg.out, CALIBRATION_EPISODES),
+                           backend=cfg.backend)
         log.append(CalibrationRow(key, result, spec.identity()))
         done[name_key] = (key, result)
         emit(progress, "calibrate", i + 1, len(wanted), f"{name}: C_att {result.c_att:.4g}", unit="cell")
@@ -546,9 +555,9 @@ def check_models(cfg: BenchmarkConfig) -> None:
                       f"config's models", UserWarning, stacklevel=2)
 
 
-def _per_episode_job(args: tuple[EpisodeSpec, CalibrationConfig, int]) -> EpisodeRow:
-    spec, cal_cfg, threads = args
-    return calibrate_per_episode(spec, [spec.seed], cal_cfg, threads)[0]
+def _per_episode_job(args: tuple[int, EpisodeSpec, CalibrationConfig, int]) -> tuple[int, EpisodeRow]:
+    i, spec, cal_cfg, threads = args
+    return i, calibrate_per_episode(spec, [spec.seed], cal_cfg, threads)[0]
 
 
 def run_benchmark(cfg: BenchmarkConfig, progress: Progress | None = None,
@@ -637,22 +646,17 @@ def _run_episodes(cfg: BenchmarkConfig, log: RowLog, calibrations: dict[str, Cal
     regular = [(c, s) for c, s in todo if c.protocol != "per-episode"]
     by_identity = {(json.dumps(spec.identity(), sort_keys=True), spec.seed): cell for cell, spec in regular}
     total, finished = len(todo), 0
-    for row in run_specs([s for _, s in regular], cfg.workers, cfg.threads):
+    for row in run_specs([s for _, s in regular], cfg.workers, cfg.threads, cfg.backend):
         row.cell = by_identity[(json.dumps(row.spec, sort_keys=True), row.seed)]
         log.append(row)
         finished += 1
         emit(progress, "episodes", finished, total, unit="ep")
     if per_episode:
         cal = replace(cfg.calibration, episodes=1)
-        jobs = [(s.with_rule(s.rule.with_threshold(1.0)), replace(cal, target_avg_horizon=float(c.horizon)), cfg.threads)
-                for c, s in per_episode]
-        pool = mp.get_context("spawn").Pool(cfg.workers)
-        try:
-            for (cell, _), row in zip(per_episode, pool.imap(_per_episode_job, jobs)):
-                row.cell = cell
-                log.append(row)
-                finished += 1
-                emit(progress, "episodes", finished, total, "per-episode calibration", unit="ep")
-        finally:
-            pool.terminate()
-            pool.join()
+        jobs = [(i, s.with_rule(s.rule.with_threshold(1.0)), replace(cal, target_avg_horizon=float(c.horizon)),
+                 cfg.threads) for i, (c, s) in enumerate(per_episode)]
+        for i, row in cfg.backend.map(_per_episode_job, jobs, cfg.workers, cfg.threads):
+            row.cell = per_episode[i][0]
+            log.append(row)
+            finished += 1
+            emit(progress, "episodes", finished, total, "per-episode calibration", unit="ep")

@@ -39,6 +39,7 @@ from typing import Any
 
 import numpy as np
 
+from sahorizon.evaluation.backends import LOCAL, Backend
 from sahorizon.evaluation.jobs import EpisodeSpec, run_specs
 from sahorizon.evaluation.results import Calibration, CalibrationKey, CalibrationRow, CellKey, EpisodeRow, RowLog
 from sahorizon.progress import Progress, emit
@@ -105,7 +106,8 @@ def _check_calibrated(spec: EpisodeSpec) -> None:
 
 def calibrate(spec: EpisodeSpec, cfg: CalibrationConfig, workers: int = 1, threads: int = 1,
               progress: Progress | None = None, name: str = "calibrate",
-              earlier: Calibration | None = None, store: RowLog | None = None) -> Calibration:
+              earlier: Calibration | None = None, store: RowLog | None = None,
+              backend: Backend = LOCAL) -> Calibration:
     """Global threshold for ``spec``'s rule (its current threshold is ignored) on the calibration seeds.
 
     ``progress`` gets an event named ``name`` after every closed-loop try (``done`` tries so far).
@@ -113,6 +115,7 @@ def calibrate(spec: EpisodeSpec, cfg: CalibrationConfig, workers: int = 1, threa
     fewer confirmation episodes; its episodes are not run again (their chunks' T_a are pooled).
     ``store``: a row file every calibration episode is appended to as it finishes, and read back
     (by spec and seed) before running one, so an interrupted calibration resumes where it stopped.
+    ``backend``: where the episodes run (:mod:`sahorizon.evaluation.backends`).
     """
     _check_calibrated(spec)
     cache: dict[tuple[float, int], EpisodeRow] = {}  # episodes are deterministic in (threshold, seed)
@@ -130,7 +133,7 @@ def calibrate(spec: EpisodeSpec, cfg: CalibrationConfig, workers: int = 1, threa
             for s in [s for s in todo if (identity, s) in stored]:
                 cache[(c_att, s)] = stored[(identity, s)]
             todo = [s for s in todo if (c_att, s) not in cache]
-            for row in run_specs([replace(spec, rule=rule, seed=s) for s in todo], workers, threads):
+            for row in run_specs([replace(spec, rule=rule, seed=s) for s in todo], workers, threads, backend):
                 cache[(c_att, row.seed)] = row
                 if store is not None:
                     store.append(row)

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from sahorizon.evaluation.backends import LOCAL, Backend
 from sahorizon.evaluation.jobs import EpisodeSpec, run_specs
 from sahorizon.evaluation.results import EpisodeRow, episode_log, unique
 from sahorizon.model_dir import model_id
@@ -40,6 +41,7 @@ class EvalConfig:
     sampler: str | None = None  # None: the checkpoint's own (e.g. "ddim")
     num_inference_steps: int | None = None
     max_steps: int | None = None  # None: the task's episode limit (shorter only for smoke runs)
+    backend: Backend = LOCAL  # where the episodes run (not part of the identity: rows are the same)
 
     def __post_init__(self) -> None:
         from sahorizon.tasks import get_task
@@ -143,7 +145,7 @@ def evaluate(cfg: EvalConfig, out: Path, progress: Progress | None = None,
     same ``out`` at once is refused. ``progress`` gets an ``eval`` event per finished episode.
     """
     rows = resume_rows(out, cfg.identity(), list(cfg.seeds),
-                       lambda todo: run_specs(eval_specs(cfg, todo), cfg.workers, cfg.threads), progress, overwrite)
+                       lambda todo: run_specs(eval_specs(cfg, todo), cfg.workers, cfg.threads, cfg.backend), progress, overwrite)
     return summarize(rows), rows
 
 

@@ -2,19 +2,19 @@
 
 An :class:`EpisodeSpec` names everything one closed-loop episode depends on (task, disturbance,
 policy checkpoint, horizon rule spec, seed), so a result row carries its full identity and a
-re-run can skip what is done. Workers load each checkpoint, forecaster and env
-once and reuse them across episodes.
+re-run can skip what is done. Workers (local processes or Ray actors: :mod:`.backends`) load each
+checkpoint, forecaster and env once and reuse them across episodes.
 """
 
 from __future__ import annotations
 
-import multiprocessing as mp
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field, replace
 from typing import Any
 
 from sahorizon.coherence import CoherenceConfig
 from sahorizon.envs.disturbance import DisturbanceConfig
+from sahorizon.evaluation.backends import LOCAL, Backend
 from sahorizon.evaluation.results import EpisodeRow
 from sahorizon.model_dir import model_id
 from sahorizon.paths import project_path
@@ -118,17 +118,7 @@ def run_episode(spec: EpisodeSpec) -> EpisodeRow:
     return EpisodeRow.of(result, spec=spec.identity())
 
 
-def run_specs(specs: Iterable[EpisodeSpec], workers: int = 1, threads: int = 1) -> Iterator[EpisodeRow]:
-    """Rows of ``specs`` as they finish (in any order with ``workers > 1``)."""
-    specs = list(specs)
-    if workers <= 1 or len(specs) <= 1:
-        _init_worker(threads)
-        for spec in specs:
-            yield run_episode(spec)
-        return
-    pool = mp.get_context("spawn").Pool(min(workers, len(specs)), initializer=_init_worker, initargs=(threads,))
-    try:
-        yield from pool.imap_unordered(run_episode, specs)
-    finally:
-        pool.terminate()
-        pool.join()
+def run_specs(specs: Iterable[EpisodeSpec], workers: int = 1, threads: int = 1,
+              backend: Backend = LOCAL) -> Iterator[EpisodeRow]:
+    """Rows of ``specs`` as they finish (in any order with ``workers > 1`` or on Ray), on ``backend``."""
+    yield from backend.map(run_episode, specs, workers, threads, init=_init_worker, init_args=(threads,))

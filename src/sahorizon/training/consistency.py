@@ -27,6 +27,7 @@ from sahorizon.progress import Progress
 from sahorizon.tasks import get_task
 from sahorizon.training.loop import TrainLoop
 from sahorizon.training.policy import demo_task, loop_config
+from sahorizon.training.distributed import local_batch
 from sahorizon.training.run import open_run, run_selected
 
 
@@ -164,8 +165,10 @@ def distill_consistency(cfg: DistillConfig, resume: bool = False, progress: Prog
         else load_student(cfg.init, teacher, cfg.teacher, cfg.num_inference_steps, cfg.output)
     gen = torch.Generator().manual_seed(cfg.seed)
 
+    batch = local_batch(cfg.batch_size)  # this process's share (all of it without torchrun)
+
     def loss(step: int, generator: torch.Generator) -> torch.Tensor:
-        idx = torch.randint(len(dataset), (cfg.batch_size,), generator=generator)
+        idx = torch.randint(len(dataset), (batch,), generator=generator)
         value, _ = student.distillation_loss(dataset.batch(idx), teacher, generator, cfg.ode_steps, cfg.dsm_weight,
                                              cfg.target, cfg.skip, cfg.dsm_level, cfg.chain_steps)
         return value

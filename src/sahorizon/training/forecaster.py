@@ -32,6 +32,7 @@ from sahorizon.outputs import FORECASTER
 from sahorizon.progress import Progress
 from sahorizon.tasks import get_task
 from sahorizon.timeline import chunk_index_matrix
+from sahorizon.training.distributed import barrier, local_batch
 from sahorizon.training.loop import LoopConfig, TrainLoop
 from sahorizon.training.state import STATE_JSON, open_model_state
 
@@ -143,8 +144,10 @@ def train_forecaster(cfg: ForecasterTrainConfig, resume: bool = False, progress:
     xv, av = model.inputs(valid.x, valid.actions)
     yv = model.encode_targets(torch.as_tensor(valid.labels, dtype=torch.float32))
 
+    batch = local_batch(cfg.batch_size)  # this process's share (all of it without torchrun)
+
     def loss(step: int, generator: torch.Generator) -> torch.Tensor:
-        idx = torch.randint(0, len(xt), (cfg.batch_size,), generator=generator)
+        idx = torch.randint(0, len(xt), (batch,), generator=generator)
         return torch.mean((model(xt[idx], at[idx]) - yt[idx]) ** 2)
 
     out.mkdir(parents=True, exist_ok=True)
@@ -173,5 +176,7 @@ def train_forecaster(cfg: ForecasterTrainConfig, resume: bool = False, progress:
     summary = {"valid_spearman": best.get("valid_spearman", float("nan")), "valid_loss": best["valid_loss"],
                "best_step": best.get("step", 0), "train_windows": len(train.x), "valid_windows": len(valid.x),
                "pred_horizon": horizon}
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    return Forecaster.load(out), summary
+    if loop.main:  # the validation hook (and so every save of the model) runs on rank 0 alone
+        (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    barrier()
+    return Forecaster.load(out), json.loads((out / "summary.json").read_text())

@@ -12,6 +12,10 @@ update is held until the update is done (a second one interrupts at once); on a 
 ``KeyboardInterrupt`` raised by a hook, the state of the last finished step is saved and the
 interrupt re-raised, so ``resume`` continues bit for bit.
 
+Under ``torchrun`` (N processes) the loop trains data-parallel (:mod:`sahorizon.training.distributed`):
+each process draws its share of the batch, DDP averages the gradients, the replicas are checked
+identical at every save, and only rank 0 saves, logs, reports progress and evaluates.
+
 Learning-rate schedules (``LoopConfig.schedule``), each a factor ``f(s)`` applied by torch's
 ``LambdaLR`` as ``lr · f(s)`` (``W`` warm-up steps, ``S`` steps in all):
 
@@ -70,6 +74,7 @@ from torch.optim.lr_scheduler import LambdaLR
 
 from sahorizon.config import did_you_mean
 from sahorizon.progress import Progress, emit
+from sahorizon.training.distributed import check_replicas, data_parallel, ranks, step_generator
 from sahorizon.training.state import load_train_state, save_train_state
 
 
@@ -258,6 +263,8 @@ class TrainLoop:
             self._average = NoAverage(model)
         self.step = 0
         self.last_loss = float("nan")
+        self.main = ranks().main
+        self._forward = data_parallel(model, loss)  # ``loss`` itself with one process
 
     @property
     def averaged(self) -> nn.Module:
@@ -273,8 +280,12 @@ class TrainLoop:
         self._average.restored(self.step)
         return info
 
-    def save(self, info: dict[str, Any] | None = None) -> None:
-        if self.state_dir is not None:
+    def save(self, info: dict[str, Any] | None = None, check: bool = True) -> None:
+        """Save the state (rank 0; with ``check``, after checking that every process holds the same
+        weights, a collective: every process must call it)."""
+        if check:
+            check_replicas(self.model)
+        if self.state_dir is not None and self.main:
             save_train_state(self.state_dir, self.model, self._average.module(), self.optimizer, self.generator,
                              {"step": self.step, "loss": self.last_loss, **(info or {})})
 
@@ -290,7 +301,9 @@ class TrainLoop:
             group["initial_lr"] = cfg.lr  # LambdaLR's base; a resumed state may not name it
         scheduler = LambdaLR(opt, partial(SCHEDULES[cfg.schedule], warmup_steps=cfg.warmup_steps, total=cfg.steps),
                              last_epoch=self.step - 1)
-        log = None if self.log_path is None else self.log_path.open("a")
+        log = None if self.log_path is None or not self.main else self.log_path.open("a")
+        if not self.main:
+            progress, evaluate = None, None
         start = window_start = time.perf_counter()
         window: list[float] = []
         mid_step = False
@@ -306,7 +319,7 @@ class TrainLoop:
                 with _HeldInterrupt():
                     lr = opt.param_groups[0]["lr"]
                     self.model.train()
-                    loss = self.loss(self.step, self.generator)
+                    loss = self._forward(self.step, step_generator(self.generator))
                     opt.zero_grad(set_to_none=True)
                     loss.backward()
                     opt.step()
@@ -330,8 +343,10 @@ class TrainLoop:
                     self.save(state_info() if state_info else None)
         except KeyboardInterrupt:
             if not mid_step:  # raised inside an update (not by Ctrl-C, which waits): the last save stands
-                self.save(state_info() if state_info else None)
+                self.save(state_info() if state_info else None, check=False)  # the others may be gone
             raise
+        else:
+            check_replicas(self.model)
         finally:
             if log is not None:
                 log.close()

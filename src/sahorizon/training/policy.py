@@ -18,6 +18,7 @@ from sahorizon.policies.unet import UNetConfig
 from sahorizon.policies.vision import VisionEncoderConfig
 from sahorizon.progress import Progress
 from sahorizon.tasks import LOW_DIM_KEYS, PROPRIO_KEYS, get_task
+from sahorizon.training.distributed import local_batch
 from sahorizon.training.loop import LoopConfig, TrainLoop
 from sahorizon.training.run import open_run, run_selected
 
@@ -131,9 +132,10 @@ def train_policy(cfg: TrainConfig, resume: bool = False,
     torch.manual_seed(cfg.seed)  # weight init
     model = DiffusionPolicy(policy_cfg, normalizer)
     gen = torch.Generator().manual_seed(cfg.seed)
+    batch = local_batch(cfg.batch_size)  # this process's share (all of it without torchrun)
 
     def loss(step: int, generator: torch.Generator) -> torch.Tensor:
-        idx = torch.randint(len(dataset), (cfg.batch_size,), generator=generator)
+        idx = torch.randint(len(dataset), (batch,), generator=generator)
         return model.compute_loss(dataset.batch(idx), generator=generator)
 
     loop = TrainLoop(loop_config(cfg, total), model, loss, gen, state_dir=out / "state", log=out / "log.jsonl")

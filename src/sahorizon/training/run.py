@@ -29,6 +29,7 @@ from sahorizon.evaluation.evaluate import SELECTION_SEED_START, EvalConfig, eval
 from sahorizon.outputs import TRAINING, guard_output
 from sahorizon.policies import save_policy
 from sahorizon.progress import Progress
+from sahorizon.training.distributed import barrier, is_main
 from sahorizon.training.loop import LoopResult, TrainLoop
 from sahorizon.training.state import recover_train_state
 
@@ -39,7 +40,15 @@ def open_run(out: Path, kind: str, config: Any, load: Callable[[dict[str, Any]],
              overwrite: bool, inputs: tuple[str | Path, ...]) -> None:
     """Check ``out`` before a run starts or resumes: it holds nothing else (``guard_output``), a
     resume finds the same settings it was started with (``load`` reads the saved ones), a new
-    run finds no state; a kill's half-done state swap is finished first."""
+    run finds no state; a kill's half-done state swap is finished first. Under torchrun, rank 0
+    checks while the others wait."""
+    if is_main():
+        _check_run(out, kind, config, load, resume, overwrite, inputs)
+    barrier()
+
+
+def _check_run(out: Path, kind: str, config: Any, load: Callable[[dict[str, Any]], Any], resume: bool,
+               overwrite: bool, inputs: tuple[str | Path, ...]) -> None:
     guard_output(out, kind, overwrite=overwrite, also=(TRAINING,), inputs=inputs)
     recover_train_state(out / "state")
     cfg_path = out / CONFIG_FILE
@@ -71,14 +80,17 @@ def copy_checkpoint(src: Path, dst: Path) -> None:
 def run_selected(loop: TrainLoop, config: Any, out: Path, task: str, exec_horizon: int, resume: bool,
                  progress: Progress | None) -> tuple[LoopResult, list[dict[str, Any]]]:
     """Run ``loop`` (resumed first with ``resume``) with :class:`Selection` every ``config.eval_every``
-    steps; writes ``config.json`` on a new run, ``final/`` and ``best/`` at the end. Returns the
-    loop's result and the best checkpoints' rows."""
+    steps; writes ``config.json`` on a new run, ``final/`` and ``best/`` at the end (rank 0 of a
+    data-parallel run; the others return when it has). Returns the loop's result and the best
+    checkpoints' rows."""
     selection = Selection(out, task, exec_horizon, config.eval_episodes, config.eval_workers, config.keep_best,
                           progress, loop.resume()["best"] if resume else None)
-    if not resume:
+    if not resume and loop.main:
         write_config(out, config)
     result = loop.run(progress, evaluate=selection, state_info=lambda: {"best": selection.best, "task": task})
-    selection.finish(loop.averaged)
+    if loop.main:
+        selection.finish(loop.averaged)
+    barrier()
     return result, selection.best
 
 

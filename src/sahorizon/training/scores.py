@@ -49,6 +49,7 @@ from sahorizon.data.hdf5 import DemoFile, Episode
 from sahorizon.data.normalizer import MinMaxNormalizer
 from sahorizon.outputs import CROSSFIT, SCORES, TRAINING, guard_output, kind_of
 from sahorizon.progress import Progress
+from sahorizon.training.distributed import barrier, is_main, local_batch
 from sahorizon.training.loop import LoopConfig, TrainLoop
 from sahorizon.training.state import recover_train_state
 
@@ -107,14 +108,16 @@ def fit_estimator(
                              sigma_data=float(x_train.std().clamp(min=0.05)))
     net = ScoreNet(net_cfg)
 
+    batch = local_batch(config.batch_size)  # this process's share (all of it without torchrun)
+
     def loss(step: int, generator: torch.Generator) -> torch.Tensor:
-        idx = torch.randint(0, len(x_train), (config.batch_size,), generator=generator)
-        sigma = net.sample_sigma(config.batch_size, generator)
-        noise = torch.randn(config.batch_size, net_cfg.obs_dim, generator=generator)
-        use_cond = torch.rand(config.batch_size, generator=generator) >= config.null_prob
+        idx = torch.randint(0, len(x_train), (batch,), generator=generator)
+        sigma = net.sample_sigma(batch, generator)
+        noise = torch.randn(batch, net_cfg.obs_dim, generator=generator)
+        use_cond = torch.rand(batch, generator=generator) >= config.null_prob
         loss = net.dsm_loss(x_train[idx], sigma, noise, c_train[idx], use_cond)
         if config.jacobian_penalty > 0:
-            k = min(config.jacobian_rows, config.batch_size)
+            k = min(config.jacobian_rows, batch)
             noisy = x_train[idx[:k]] + sigma[:k, None] * noise[:k]
             loss = loss + config.jacobian_penalty * net.jacobian_penalty(noisy, sigma[:k], c_train[idx[:k]],
                                                                          use_cond[:k], generator)
@@ -125,7 +128,10 @@ def fit_estimator(
                           ema_decay=config.ema_decay, save_every=save_every)
     loop = TrainLoop(loop_cfg, net, loss, gen, state_dir=state_dir)
     identity = {"config": config.to_dict(), "seed": seed, "rows": n}
-    if state_dir is not None and recover_train_state(Path(state_dir)):
+    if state_dir is not None and is_main():
+        recover_train_state(Path(state_dir))  # a kill's half-done swap, finished by rank 0 alone
+    barrier()
+    if state_dir is not None and recover_train_state(Path(state_dir)):  # only a check now
         info = loop.resume()
         if any(info.get(k) != v for k, v in identity.items()):
             raise ValueError(f"{state_dir}: saved training state is of another fit (config, seed or data differ)")
@@ -187,11 +193,13 @@ def train_scores(cfg: ScoreTrainConfig, resume: bool = False, progress: Progress
     ``overwrite`` replaces a folder that holds something other than score models (refused otherwise).
     """
     out = Path(cfg.out)
-    recover_train_state(out / "state")
-    if resume and kind_of(out) not in (TRAINING, SCORES, CROSSFIT):
-        raise FileNotFoundError(f"{out}: nothing to resume (no score-model training state); drop --resume to start")
-    guard_output(out, CROSSFIT if cfg.folds > 1 else SCORES, overwrite=overwrite, also=(TRAINING,),
-                 inputs=(cfg.data, *cfg.extra_data))
+    if is_main():  # under torchrun, rank 0 checks (and may tidy) the folder while the others wait
+        recover_train_state(out / "state")
+        if resume and kind_of(out) not in (TRAINING, SCORES, CROSSFIT):
+            raise FileNotFoundError(f"{out}: nothing to resume (no score-model training state); drop --resume to start")
+        guard_output(out, CROSSFIT if cfg.folds > 1 else SCORES, overwrite=overwrite, also=(TRAINING,),
+                     inputs=(cfg.data, *cfg.extra_data))
+    barrier()
     if cfg.folds > 1:
         return _train_crossfit(cfg, resume, progress)
     state = out / "state"
@@ -210,7 +218,9 @@ def train_scores(cfg: ScoreTrainConfig, resume: bool = False, progress: Progress
     info = {"data": str(cfg.data), "extra_data": list(cfg.extra_data), "task": task,
             "train_demos": len(train), "heldout_demos": len(valid), "seed": cfg.seed}
     model = ScoreModel(estimator, features, cfg.window, info)
-    model.save(out)
+    if is_main():
+        model.save(out)
+    barrier()
     return model
 
 
@@ -256,10 +266,14 @@ def _train_crossfit(cfg: ScoreTrainConfig, resume: bool,
                     "folds": cfg.folds, "train_demos": len(everything) - int(sum(v == k for v in fold_of.values())),
                     "heldout_demos": int(sum(v == k for v in fold_of.values())), "seed": cfg.seed + k}
             model = ScoreModel(estimator, features, cfg.window, info)
-            model.save(fold_dir)
+            if is_main():
+                model.save(fold_dir)
+            barrier()  # every process sees this fold as done from here on
         sigma = model.estimator.label_sigma if sigma is None else sigma
         models.append(model)
     meta = {"folds": cfg.folds, "label_sigma": sigma, "fold_of": fold_of, "data": str(cfg.data),
             "extra_data": list(cfg.extra_data), "task": task, "demos": len(main), "extra_demos": len(extra)}
-    (out / CROSSFIT_FILE).write_text(json.dumps(meta, indent=2) + "\n")
+    if is_main():
+        (out / CROSSFIT_FILE).write_text(json.dumps(meta, indent=2) + "\n")
+    barrier()
     return CrossFitScores(models, fold_of, meta)

@@ -118,14 +118,19 @@ def open_model_state(out: Path, kind: str, data: str | Path, resume: bool, overw
     """The ``state/`` folder of a single-model run in ``out`` (a forecaster, a frame VAE) after the checks
     every such run makes: ``out`` holds nothing of another kind (``outputs.guard_output``; ``data``, the
     input, is never written over), a kill's half-done state swap is finished, a new run finds no state
-    and ``resume`` finds one. Raises the error that says which."""
+    and ``resume`` finds one. Raises the error that says which. Under torchrun, rank 0 checks while
+    the others wait."""
     from sahorizon.outputs import TRAINING, guard_output
+    from sahorizon.training.distributed import barrier, is_main
 
     state = out / "state"
-    guard_output(out, kind, overwrite=overwrite, also=(TRAINING,), inputs=(data,))
-    recover_train_state(state)
-    if state.exists() and not resume:
-        raise FileExistsError(f"{out} already holds a training state; pass --resume to continue it or choose another --out")
-    if resume and not (state / STATE_JSON).exists():
-        raise FileNotFoundError(f"{state}: nothing to resume (no training state in {out}); drop --resume to start")
+    if is_main():
+        guard_output(out, kind, overwrite=overwrite, also=(TRAINING,), inputs=(data,))
+        recover_train_state(state)
+        if state.exists() and not resume:
+            raise FileExistsError(f"{out} already holds a training state; pass --resume to continue it or choose "
+                                  f"another --out")
+        if resume and not (state / STATE_JSON).exists():
+            raise FileNotFoundError(f"{state}: nothing to resume (no training state in {out}); drop --resume to start")
+    barrier()
     return state

@@ -1,0 +1,119 @@
+"""Data-parallel training (issue L): two real CPU processes launched by torchrun, gloo on loopback."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+from sahorizon.training.distributed import Ranks, local_batch, ranks, step_generator
+
+SAHORIZON = shutil.which("sahorizon", path=str(Path(sys.executable).parent)) or "sahorizon"
+TORCHRUN = shutil.which("torchrun", path=str(Path(sys.executable).parent)) or "torchrun"
+
+
+def test_one_process_is_rank_0_of_1_and_changes_nothing(monkeypatch):
+    monkeypatch.delenv("WORLD_SIZE", raising=False)
+    assert ranks() == Ranks(0, 1) and ranks().main and not ranks().parallel
+    assert local_batch(7) == 7
+    shared = torch.Generator().manual_seed(3)
+    assert step_generator(shared) is shared  # the single-process draws stay what they were
+
+
+def test_a_world_without_torchrun_names_the_launcher(monkeypatch):
+    monkeypatch.setenv("WORLD_SIZE", "2")
+    for key in ("RANK", "MASTER_ADDR", "MASTER_PORT"):
+        monkeypatch.delenv(key, raising=False)
+    with pytest.raises(RuntimeError, match="torchrun --nproc-per-node N --no-python sahorizon train"):
+        ranks()
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _torchrun(args: list[str], **kw) -> subprocess.Popen:
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    cmd = [TORCHRUN, "--nnodes=1", "--nproc-per-node=2", "--master-addr=127.0.0.1", f"--master-port={_free_port()}",
+           "--no-python", SAHORIZON, *args]
+    return subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, **kw)
+
+
+def _weights(folder: Path) -> dict[str, torch.Tensor]:
+    from safetensors.torch import load_file
+
+    return load_file(folder / "model.safetensors")
+
+
+@pytest.mark.slow
+def test_two_processes_train_identical_replicas_write_once_and_resume_exactly(lift_demos, tmp_path):
+    from sahorizon.policies import load_policy
+
+    args = ["train", "policy", "--data", str(lift_demos), "--steps", "40", "--batch-size", "8", "--warmup-steps", "2",
+            "--pred-horizon", "8", "--down-dims", "16,32", "--save-every", "2", "--eval-every", "0", "--threads", "1"]
+    whole = _torchrun([*args, "--out", str(tmp_path / "whole")])
+    out, _ = whole.communicate(timeout=300)
+    assert whole.returncode == 0, out  # the replicas are checked identical at every save and at the end
+    run = tmp_path / "whole"
+    assert json.loads((run / "config.json").read_text())["batch_size"] == 8  # the global batch, 4 per process
+    policy = load_policy(run / "final")  # written once, loadable in one process
+    assert policy.spec.pred_horizon == 8
+
+    # killed mid-run (SIGKILL to the launcher's group, no clean-up), then resumed by a new torchrun
+    cut = _torchrun([*args, "--out", str(tmp_path / "cut")], start_new_session=True)
+    state = tmp_path / "cut" / "state" / "state.json"
+    deadline = time.monotonic() + 240
+    while time.monotonic() < deadline and cut.poll() is None:
+        if state.exists() and json.loads(state.read_text()).get("step", 0) >= 6:
+            break
+        time.sleep(0.02)
+    os.killpg(cut.pid, signal.SIGKILL)
+    cut.wait()
+    steps_at_kill = json.loads(state.read_text())["step"]
+    assert steps_at_kill < 40, "the run ended before it could be killed; make it longer"
+    resumed = _torchrun([*args, "--out", str(tmp_path / "cut"), "--resume"])
+    out, _ = resumed.communicate(timeout=300)
+    assert resumed.returncode == 0, out
+    a, b = _weights(run / "final"), _weights(tmp_path / "cut" / "final")
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)  # bit for bit
+
+
+def _diverge(rank: int, port: int, result: Path) -> None:
+    import torch.distributed as dist
+
+    from sahorizon.training.distributed import check_replicas
+
+    os.environ.update(RANK=str(rank), WORLD_SIZE="2", MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port))
+    net = torch.nn.Linear(3, 2)
+    torch.nn.init.zeros_(net.weight)
+    torch.nn.init.zeros_(net.bias)
+    check_replicas(net)  # identical: passes
+    if rank == 1:
+        with torch.no_grad():
+            net.weight[0, 0] += 1e-6
+    try:
+        check_replicas(net)
+        result.with_suffix(f".{rank}").write_text("passed")
+    except RuntimeError as err:
+        result.with_suffix(f".{rank}").write_text(str(err))
+    dist.destroy_process_group()
+
+
+def test_the_replica_check_finds_one_weight_that_differs(tmp_path):
+    import torch.multiprocessing as tmp
+
+    port = _free_port()
+    tmp.start_processes(_diverge, args=(port, tmp_path / "result"), nprocs=2, start_method="spawn")
+    for rank in (0, 1):
+        assert "replicas diverged: 1 of 8 weights differ" in (tmp_path / f"result.{rank}").read_text()
