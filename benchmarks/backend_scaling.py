@@ -7,7 +7,7 @@ fixed T_a of 16, undisturbed, ``--episodes`` test seeds from 100000 (whole episo
 limit), one torch thread per worker. Each setting starts cold (a new local pool, or a new local
 Ray on 127.0.0.1 whose actors load the policy and env) and is timed from the first spec handed
 out to the last row back, start-up included, as a user waits for it; ``startup_s`` is the time
-to the first row. Ray's overhead per episode is (Ray's wall − local's wall) / episodes at the
+to the first row, and ``steady_episodes_per_min`` the rate after it (start-up left out). Ray's overhead per episode is (Ray's wall − local's wall) / episodes at the
 same worker count. The outcomes are compared too (they must be identical on both backends).
 Run it on an otherwise idle machine: ``--out`` writes one JSON row per setting (``rows.jsonl``)
 and the settings (``config.json``).
@@ -27,7 +27,7 @@ def main() -> None:
     parser.add_argument("--checkpoint", default="artifacts/lift_policy")
     parser.add_argument("--task", default="lift")
     parser.add_argument("--exec-horizon", type=int, default=16)
-    parser.add_argument("--episodes", type=int, default=12)
+    parser.add_argument("--episodes", type=int, default=48)
     parser.add_argument("--workers", type=int, nargs="+", default=[1, 2])
     parser.add_argument("--backends", nargs="+", default=["local", "ray"])
     parser.add_argument("--out", type=Path, default=None, help="folder for rows.jsonl and config.json")
@@ -49,17 +49,21 @@ def main() -> None:
                 first = first or time.perf_counter() - start
                 got.append(row)
             wall = time.perf_counter() - start
+            steady = 60 * (len(got) - 1) / (wall - first)  # after the first row: start-up left out
             if kind == "ray":
                 shutdown()  # the next setting starts cold too
             outcomes[(kind, workers)] = sorted((r.seed, r.success, r.length) for r in got)
             rows.append({"backend": kind, "workers": workers, "episodes": len(got), "wall_s": round(wall, 2),
                          "startup_s": round(first, 2), "episodes_per_min": round(60 * len(got) / wall, 2),
+                         "steady_episodes_per_min": round(steady, 2),
                          "successes": sum(r.success for r in got), "cpus": os.cpu_count()})
             print(json.dumps(rows[-1]), flush=True)
     by = {(r["backend"], r["workers"]): r for r in rows}
     for kind in args.backends:
         if (kind, 1) in by and (kind, 2) in by:
-            print(f"{kind}: 2 workers / 1 worker = {by[(kind, 2)]['episodes_per_min'] / by[(kind, 1)]['episodes_per_min']:.2f}x")
+            ratio = {k: by[(kind, 2)][k] / by[(kind, 1)][k] for k in ("episodes_per_min", "steady_episodes_per_min")}
+            print(f"{kind}: 2 workers / 1 worker = {ratio['episodes_per_min']:.2f}x overall, "
+                  f"{ratio['steady_episodes_per_min']:.2f}x after the first row")
     for workers in args.workers:
         if ("local", workers) in by and ("ray", workers) in by:
             extra = (by[("ray", workers)]["wall_s"] - by[("local", workers)]["wall_s"]) / args.episodes
