@@ -109,3 +109,13 @@ def test_a_narrowed_run_saves_the_whole_sweep_beside_its_rows(tiny_sa_run, tmp_p
     assert sorted(saved["disturbances"]) == ["jumping", "none"] and saved["episodes"] == 2
     rows = [json.loads(line) for line in (tmp_path / "bench" / "results.jsonl").read_text().splitlines()]
     assert {r["cell"]["disturbance"] for r in rows} == {"none"} and len(rows) == 2
+
+
+def test_a_bad_backend_is_one_line_naming_it(tiny_sa_run):
+    checkpoint, _ = tiny_sa_run
+    r = runner.invoke(app, ["eval", "--checkpoint", str(checkpoint), "--task", "lift", "--exec-horizon", "4",
+                            "--backend", "rai"])
+    assert r.exit_code == 2 and "unknown backend 'rai'" in r.output and "Traceback" not in r.output
+    r = runner.invoke(app, ["eval", "--checkpoint", str(checkpoint), "--task", "lift", "--exec-horizon", "4",
+                            "--backend", "local", "--address", "127.0.0.1:6379"])
+    assert r.exit_code == 2 and "is for the ray backend" in r.output

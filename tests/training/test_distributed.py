@@ -117,3 +117,16 @@ def test_the_replica_check_finds_one_weight_that_differs(tmp_path):
     tmp.start_processes(_diverge, args=(port, tmp_path / "result"), nprocs=2, start_method="spawn")
     for rank in (0, 1):
         assert "replicas diverged: 1 of 8 weights differ" in (tmp_path / f"result.{rank}").read_text()
+
+
+@pytest.mark.slow
+def test_cross_fitted_score_models_train_on_two_processes(lift_demos, tmp_path):
+    from sahorizon.attention.labels import CrossFitScores
+
+    run = _torchrun(["train", "scores", "--data", str(lift_demos), "--out", str(tmp_path / "scores"), "--folds", "2",
+                     "--steps", "6", "--batch-size", "16", "--hidden", "16", "--depth", "1", "--threads", "1"])
+    out, _ = run.communicate(timeout=300)
+    assert run.returncode == 0, out
+    assert out.count("labels read at sigma") == 2  # rank 0 reports, once per fold; rank 1 is quiet
+    models = CrossFitScores.load(tmp_path / "scores")
+    assert len(models.models) == 2

@@ -12,15 +12,22 @@ from sahorizon.progress import ProgressBars
 
 
 def _run(out: Path, fn):
+    """``fn(progress bars)``'s result, or a one-line error (exit 2); a Ctrl-C leaves the state saved (exit
+    130). In a data-parallel run (torchrun) only rank 0 goes on to report; the others end here."""
     try:
         with no_empty_folder(out), ProgressBars() as bars:
-            return fn(bars)
+            result = fn(bars)
     except KeyboardInterrupt:
         typer.echo("\ninterrupted; state saved. Continue with the same command plus --resume", err=True)
         raise typer.Exit(130) from None
     except (FileExistsError, FileNotFoundError, KeyError, ValueError) as err:
         typer.echo(f"error: {err}", err=True)
         raise typer.Exit(2) from None
+    from sahorizon.training.distributed import is_main
+
+    if not is_main():
+        raise typer.Exit(0)
+    return result
 
 
 def scores(

@@ -21,6 +21,7 @@ from sahorizon.attention.vae import FrameVAE, FrameVAEConfig
 from sahorizon.data.hdf5 import DemoFile
 from sahorizon.outputs import VAE
 from sahorizon.progress import Progress
+from sahorizon.training.distributed import barrier, local_batch
 from sahorizon.training.loop import LoopConfig, TrainLoop
 from sahorizon.training.state import open_model_state
 
@@ -80,8 +81,10 @@ def train_vae(cfg: VAETrainConfig, resume: bool = False, progress: Progress | No
     gen = torch.Generator().manual_seed(cfg.seed)
     frames = len(train[keys[0]])
 
+    batch = local_batch(cfg.batch_size)  # this process's share (all of it without torchrun)
+
     def loss(step: int, generator: torch.Generator) -> torch.Tensor:
-        idx = torch.randint(frames, (cfg.batch_size,), generator=generator).numpy()
+        idx = torch.randint(frames, (batch,), generator=generator).numpy()
         return model.loss({k: v[idx] for k, v in train.items()}, generator)[0]
 
     out.mkdir(parents=True, exist_ok=True)
@@ -109,5 +112,7 @@ def train_vae(cfg: VAETrainConfig, resume: bool = False, progress: Progress | No
     torch.set_num_threads(cfg.threads)
     loop.run(progress, evaluate=validate, every=25, state_info=lambda: {"best": best, "config": cfg.to_dict()})
     summary = {**best, "train_frames": frames, "valid_frames": len(valid[keys[0]]), "image_size": size}
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    return FrameVAE.load(out), summary
+    if loop.main:  # the validation hook (and so every save of the model) runs on rank 0 alone
+        (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    barrier()
+    return FrameVAE.load(out), json.loads((out / "summary.json").read_text())
