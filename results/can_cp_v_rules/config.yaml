@@ -37,6 +37,7 @@ pareto:
   target_avg_horizons: []
 workers: 1
 threads: 1
+backend: local
 max_steps: null
 disturbances:
   none:
