@@ -21,7 +21,7 @@ def test_one_table_holds_presets_disturbed_objects_and_expert_truth():
     assert presets == {"lift": (32, 16, 3000), "can": (32, 16, 6000), "square": (64, 32, 10000),
                        "tool_hang": (64, 32, 10000)}
     assert {n: s.object_joint for n, s in TASKS.items()} == {
-        "lift": "cube_joint0", "can": "Can_joint0", "square": "SquareNut_joint0", "tool_hang": None}
+        "lift": "cube_joint0", "can": "Can_joint0", "square": "SquareNut_joint0", "tool_hang": "tool_joint0"}
     assert [n for n, s in TASKS.items() if s.expert_truth] == ["lift", "can"]
 
 

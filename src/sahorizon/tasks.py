@@ -44,7 +44,9 @@ class TaskSpec:
     world pose first, then its pose relative to the end effector, which is what we write.
 
     ``object_joint`` is the free joint of the object a disturbance moves (None: no disturbance
-    is defined, as for tool_hang); ``expert_truth`` says whether the scripted expert's plan
+    is defined). ToolHang's is the tool's: the gripper first comes near it at the tool grasp,
+    after the frame stands, where a grasp must be precise (the frame it nears at the start;
+    ``benchmarks/trigger_steps.py``). ``expert_truth`` says whether the scripted expert's plan
     declares what follows the object, so that ground-truth SA can be computed (experts.truth).
     """
 
@@ -77,7 +79,7 @@ TASKS: dict[str, TaskSpec] = {
         _pose_obs("base") + _pose_obs("frame") + _pose_obs("tool") + ("frame_is_assembled", "tool_on_frame"),
         44,
         preset=TaskPreset(64, 32, 10000),
-        object_joint=None,
+        object_joint="tool_joint0",
         expert_truth=False,
     ),
 }

@@ -107,6 +107,20 @@ def test_sign_is_per_episode_and_reproducible(lift_env):
     assert set(signs) == {-1.0, 1.0}
 
 
+def test_tool_hang_moves_the_tool():
+    env = RobosuiteEnv(EnvConfig("tool_hang"))
+    try:
+        d = DisturbedEnv(env, DisturbanceConfig("jumping", trigger_distance=2.0, magnitude=0.02))
+        d.reset(0)
+        start = d.object_position()
+        frame = env.raw.sim.data.get_joint_qpos("frame_joint0")[:3].copy()
+        d.step(_hover(d))
+        assert np.linalg.norm((d.object_position() - start)[:2] - 0.02 * d.push_direction()[:2]) < 3e-3
+        assert np.linalg.norm(env.raw.sim.data.get_joint_qpos("frame_joint0")[:2] - frame[:2]) < 1e-3  # the tool only
+    finally:
+        env.close()
+
+
 def test_can_object_and_bad_config():
     env = RobosuiteEnv(EnvConfig("can"))
     try:
