@@ -71,6 +71,9 @@ def calibrate(
         spec = EpisodeSpec(task, str(checkpoint), SASpec(str(forecaster), 1.0, gamma, t_min), disturbance=dist)
         if protocol not in ("global", "per-episode"):
             raise ValueError(f"--protocol must be 'global' or 'per-episode', got {protocol!r}")
+        if protocol == "per-episode" and where is not None and where.kind != "local":
+            raise ValueError("--protocol per-episode runs its episodes one by one in this process; --backend is "
+                             "for the global protocol (a benchmark with protocol: per-episode runs them on its backend)")
     except (KeyError, ValueError) as err:
         raise typer.BadParameter(str(err)) from None
     stem = f"{task}_{disturbance}_tavg{target_avg_horizon:g}"
