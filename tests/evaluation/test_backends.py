@@ -106,3 +106,17 @@ def test_local_and_ray_give_the_same_episodes_and_a_killed_worker_loses_nothing(
     again, rows_again = evaluate(cfg, out)
     assert again.episodes == len(seeds) and out.read_text().splitlines() == lines
     assert time.perf_counter() - started < 30
+
+
+def test_ray_calls_with_other_settings_replace_the_actors_not_wait_for_cpus(ray_cluster):
+    """Two CPUs: a second set of 2 actors (another init) could never start while the first held them."""
+    import threading
+
+    backend = Backend("ray", ray_cluster)
+    assert sorted(backend.map(abs, [-1, -2, -3], workers=2)) == [1, 2, 3]
+    got: list[int] = []
+    worker = threading.Thread(target=lambda: got.extend(backend.map(abs, [-4, -5], workers=2, init=time.sleep,
+                                                                    init_args=(0,))), daemon=True)
+    worker.start()
+    worker.join(timeout=120)
+    assert sorted(got) == [4, 5], "the second set of actors never ran (waiting for the first set's CPUs?)"

@@ -7,7 +7,8 @@ of ``threads`` torch threads each, yielding results as they finish (any order). 
 
 - ``local``: a ``spawn`` multiprocessing pool, made per call (as before this module).
 - ``ray``: ``workers`` actors of ``threads`` CPUs each, kept for the life of the driver so that
-  their caches outlive one call (a calibration makes many). ``address`` None starts a Ray on this
+  their caches outlive one call (a calibration makes many); a call with other settings (another
+  ``init``, worker or thread count) replaces them. ``address`` None starts a Ray on this
   machine (on 127.0.0.1, its workers at the usual priority, not Ray's default nice 15);
   ``"auto"`` or ``HOST:PORT`` joins a running cluster. An actor whose
   process dies is restarted and its unfinished item run again (``max_restarts``,
@@ -105,7 +106,7 @@ class _Worker:
         return fn(item)
 
 
-_actors: dict[tuple, list[Any]] = {}  # (address, workers, threads, init, init_args) -> live actors
+_actors: dict[tuple, list[Any]] = {}  # (address, workers, threads, init, init_args) -> the live actors (one set)
 
 
 LOCAL_RAY_ENV = {
@@ -141,6 +142,8 @@ def _ray_map(address: str | None, fn: Callable[[Any], Any], items: list[Any], wo
 
     key = (address, workers, threads, init, init_args)
     if key not in _actors:
+        for old in _actors.pop(next(iter(_actors)), []) if _actors else []:
+            ray.kill(old)  # one set at a time: a second would wait for the CPUs the first holds
         actor = ray.remote(_Worker).options(num_cpus=threads, max_restarts=-1, max_task_retries=-1)
         _actors[key] = [actor.remote(init, init_args) for _ in range(workers)]
     pool = ActorPool(_actors[key])
