@@ -8,6 +8,7 @@ from typing import Annotated
 
 import typer
 
+from sahorizon.evaluation.backends import Backend
 from sahorizon.progress import ProgressBars, ProgressEvent
 
 BackendOpt = Annotated[str | None, typer.Option(
@@ -16,10 +17,8 @@ AddressOpt = Annotated[str | None, typer.Option(
     help="With --backend ray: a running cluster, 'auto' or HOST:PORT (default: start a Ray on this machine).")]
 
 
-def parse_backend(backend: str | None, address: str | None):
+def parse_backend(backend: str | None, address: str | None) -> Backend | None:
     """The backend the --backend/--address options name (None: neither given)."""
-    from sahorizon.evaluation.backends import Backend
-
     if backend is None and address is None:
         return None
     try:
@@ -88,7 +87,7 @@ def calibrate(
         return
     try:
         with ProgressBars() as bars:
-            result = run(spec, cfg, workers, threads, bars, "bisect C_att", **({"backend": where} if where else {}))
+            result = run(spec, cfg, workers, threads, bars, "bisect C_att", backend=where or Backend())
     except (FileNotFoundError, KeyError, RuntimeError, ValueError) as err:
         typer.echo(f"error: {err}", err=True)
         raise typer.Exit(2) from None
