@@ -179,4 +179,4 @@ def train_forecaster(cfg: ForecasterTrainConfig, resume: bool = False, progress:
     if loop.main:  # the validation hook (and so every save of the model) runs on rank 0 alone
         (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     barrier()
-    return Forecaster.load(out), json.loads((out / "summary.json").read_text())
+    return Forecaster.load(out), summary if loop.main else json.loads((out / "summary.json").read_text())

@@ -115,4 +115,4 @@ def train_vae(cfg: VAETrainConfig, resume: bool = False, progress: Progress | No
     if loop.main:  # the validation hook (and so every save of the model) runs on rank 0 alone
         (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     barrier()
-    return FrameVAE.load(out), json.loads((out / "summary.json").read_text())
+    return FrameVAE.load(out), summary if loop.main else json.loads((out / "summary.json").read_text())
