@@ -107,30 +107,31 @@ def test_sign_is_per_episode_and_reproducible(lift_env):
     assert set(signs) == {-1.0, 1.0}
 
 
-def test_tool_hang_moves_the_tool():
-    env = RobosuiteEnv(EnvConfig("tool_hang"))
+def _first_step_jump(task: str, trigger_distance: float, watch: tuple[str, ...] = ()) -> tuple[float, dict]:
+    """A 2 cm jump on the first step of a real ``task`` scene (seed 0): how far (xy, m) the object's
+    move is from 0.02 m along the push direction, and how far (xy) each joint in ``watch`` moved."""
+    env = RobosuiteEnv(EnvConfig(task))
     try:
-        d = DisturbedEnv(env, DisturbanceConfig("jumping", trigger_distance=2.0, magnitude=0.02))
+        d = DisturbedEnv(env, DisturbanceConfig("jumping", trigger_distance=trigger_distance, magnitude=0.02))
         d.reset(0)
         start = d.object_position()
-        frame = env.raw.sim.data.get_joint_qpos("frame_joint0")[:3].copy()
+        before = {j: env.raw.sim.data.get_joint_qpos(j)[:2].copy() for j in watch}
         d.step(_hover(d))
-        assert np.linalg.norm((d.object_position() - start)[:2] - 0.02 * d.push_direction()[:2]) < 3e-3
-        assert np.linalg.norm(env.raw.sim.data.get_joint_qpos("frame_joint0")[:2] - frame[:2]) < 1e-3  # the tool only
+        error = float(np.linalg.norm((d.object_position() - start)[:2] - 0.02 * d.push_direction()[:2]))
+        return error, {j: float(np.linalg.norm(env.raw.sim.data.get_joint_qpos(j)[:2] - before[j])) for j in watch}
     finally:
         env.close()
+
+
+def test_tool_hang_moves_the_tool():
+    error, moved = _first_step_jump("tool_hang", 2.0, ("frame_joint0",))
+    assert error < 3e-3
+    assert moved["frame_joint0"] < 1e-3  # the tool only
 
 
 def test_can_object_and_bad_config():
-    env = RobosuiteEnv(EnvConfig("can"))
-    try:
-        d = DisturbedEnv(env, DisturbanceConfig("jumping", trigger_distance=1.0, magnitude=0.02))
-        d.reset(0)
-        start = d.object_position()
-        d.step(_hover(d))
-        assert np.linalg.norm((d.object_position() - start)[:2] - 0.02 * d.push_direction()[:2]) < 3e-3
-    finally:
-        env.close()
+    error, _ = _first_step_jump("can", 1.0)
+    assert error < 3e-3
     with pytest.raises(ValueError, match="kind"):
         DisturbanceConfig("shaking")
     with pytest.raises(ValueError, match="speed"):
