@@ -32,6 +32,17 @@ def lift_demos(tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
+def lift_delta_demos(tmp_path_factory):
+    """Two real scripted Lift demonstrations (seeds 0-1) recorded under robosuite's delta OSC, in
+    robomimic's layout: the convention of its published files."""
+    from sahorizon.experts.collect import CollectConfig, collect
+
+    path = tmp_path_factory.mktemp("delta") / "lift_delta.hdf5"
+    collect(CollectConfig("lift", 2, path, seed=0, valid_fraction=0.5, actions="delta"))
+    return path
+
+
+@pytest.fixture(scope="session")
 def tiny_sa_run(lift_demos, tmp_path_factory):
     """A real (barely trained) Lift policy with T_H 8 and a real untrained forecaster for it:
     ``(checkpoint dir, forecaster dir)``. Small enough for closed-loop tests of the benchmark."""

@@ -11,7 +11,7 @@ runner = CliRunner()
 
 @pytest.mark.parametrize("command", ["collect", "inspect", "eval", "calibrate", "benchmark", "train policy",
                                      "train scores", "train forecaster", "attention label", "attention replay",
-                                     "serve"])
+                                     "serve", "data convention", "data to-absolute"])
 def test_every_command_has_help(command):
     result = runner.invoke(app, [*command.split(), "--help"])
     assert result.exit_code == 0, result.output
@@ -40,6 +40,23 @@ def test_inspect_reports_a_bad_file(tmp_path):
     result = runner.invoke(app, ["inspect", str(bad)])
     assert result.exit_code == 2
     assert str(bad) in result.output
+
+
+def test_delta_files_are_named_converted_and_then_train(lift_delta_demos, tmp_path):
+    said = runner.invoke(app, ["data", "convention", str(lift_delta_demos)])
+    assert said.exit_code == 0 and f"{lift_delta_demos}: delta" in said.output, said.output
+    refused = runner.invoke(app, ["train", "policy", "--data", str(lift_delta_demos), "--out", str(tmp_path / "p")])
+    assert refused.exit_code == 2, refused.output
+    assert "holds delta OSC actions" in refused.output and "sahorizon data to-absolute" in refused.output
+    assert "Traceback" not in refused.output
+    out = tmp_path / "abs.hdf5"
+    done = runner.invoke(app, ["data", "to-absolute", str(lift_delta_demos), str(out)])
+    assert done.exit_code == 0, done.output
+    assert "2 demos (2 converted now" in done.output and "position median" in done.output
+    again = runner.invoke(app, ["data", "to-absolute", str(out), str(tmp_path / "again.hdf5")])
+    assert again.exit_code == 2 and "already holds absolute actions" in again.output
+    missing = runner.invoke(app, ["data", "to-absolute", str(tmp_path / "none.hdf5"), str(tmp_path / "o.hdf5")])
+    assert missing.exit_code == 2 and "none.hdf5: no such file" in missing.output
 
 
 def test_console_script_entry_point():

@@ -312,6 +312,29 @@ def test_split_unknown_lists_masks(good_file):
             f.load("demo_7")
 
 
+def test_filter_keys_select_within_the_split(robomimic_lift):
+    """robomimic's filter keys: MH's quality masks cut the train/valid split, a ``K_train`` mask
+    comes with its ``K_valid`` sibling."""
+    import h5py
+
+    path, _, _ = robomimic_lift
+    with h5py.File(path, "a") as f:
+        for name, members in {"better": [0, 1, 4], "worse": [2, 3], "20_percent_train": [1],
+                              "20_percent_valid": [4]}.items():
+            if name in f["mask"]:
+                del f["mask"][name]
+            f.create_dataset(f"mask/{name}", data=np.array([f"demo_{i}" for i in members], dtype="S"))
+    with DemoFile(path) as f:
+        assert f.select("train") == f.split("train") == ["demo_0", "demo_1", "demo_2", "demo_3"]
+        assert f.select("train", "better") == ["demo_0", "demo_1"]
+        assert f.select("valid", "better") == ["demo_4"]
+        assert f.select("valid", "worse") == []
+        assert f.select("train", "20_percent_train") == ["demo_1"]
+        assert f.select("valid", "20_percent_train") == ["demo_4"]
+        with pytest.raises(KeyError, match="no mask 'okay'.*better"):
+            f.select("train", "okay")
+
+
 # ------------------------------------------------------------------ robomimic's own layout
 
 

@@ -57,3 +57,26 @@ def test_existing_run_needs_resume_and_resume_needs_same_settings(lift_demos, tm
         train_policy(changed, resume=True)
     with pytest.raises(FileNotFoundError, match="nothing to resume"):
         train_policy(TrainConfig(data=str(lift_demos), out=str(tmp_path / "none"), **TINY), resume=True)
+
+
+def test_filter_key_trains_on_its_demos_and_delta_actions_are_refused(lift_demos, lift_delta_demos, tmp_path):
+    import shutil
+
+    import h5py
+    import numpy as np
+
+    from sahorizon.data.hdf5 import DemoFile, DemoFileError
+
+    path = tmp_path / "mh.hdf5"
+    shutil.copy(lift_demos, path)
+    with DemoFile(path) as f:
+        first = f.split("train")[0]
+    with h5py.File(path, "a") as f:
+        f.create_dataset("mask/better", data=np.array([first], dtype="S"))
+    out = tmp_path / "better"
+    train_policy(TrainConfig(data=str(path), out=str(out), filter_key="better", **{**TINY, "steps": 2}))
+    assert json.loads((out / "config.json").read_text())["filter_key"] == "better"
+    with pytest.raises(ValueError, match="no mask/okay for --filter-key"):
+        train_policy(TrainConfig(data=str(path), out=str(tmp_path / "okay"), filter_key="okay", **TINY))
+    with pytest.raises(DemoFileError, match=rf"{lift_delta_demos}: holds delta OSC actions.*to-absolute"):
+        train_policy(TrainConfig(data=str(lift_delta_demos), out=str(tmp_path / "delta"), **TINY))

@@ -74,3 +74,28 @@ def test_fit_resumes_bit_for_bit_after_ctrl_c(tmp_path):
         assert torch.equal(v, w), k
     assert resumed.report.final_loss == whole.report.final_loss
     np.testing.assert_array_equal(whole.attention(o[:5], a[:5]), resumed.attention(o[:5], a[:5]))
+
+
+def test_filter_key_and_delta_actions(lift_demos, lift_delta_demos, tmp_path):
+    """``filter_key`` keeps only its mask's demos (held out: those of them in mask/valid); a file of delta
+    actions is refused before any training, naming the conversion."""
+    import shutil
+
+    import h5py
+
+    from sahorizon.data.hdf5 import DemoFileError
+    from sahorizon.training.scores import load_demos
+
+    path = tmp_path / "mh.hdf5"
+    shutil.copy(lift_demos, path)
+    with DemoFile(path) as f:
+        valid = f.split("valid")
+        train = f.split("train")
+    with h5py.File(path, "a") as f:
+        f.create_dataset("mask/better", data=np.array([train[0], *valid], dtype="S"))
+    _, kept, held = load_demos([path], ("object",), filter_key="better")
+    assert (len(kept), len(held)) == (1, len(valid))
+    with pytest.raises(ValueError, match=r"no mask/okay for --filter-key \(masks: better, train, valid\)"):
+        load_demos([path], ("object",), filter_key="okay")
+    with pytest.raises(DemoFileError, match="sahorizon data to-absolute"):
+        train_scores(ScoreTrainConfig(str(lift_delta_demos), str(tmp_path / "s"), estimator=TINY))

@@ -22,13 +22,16 @@ def collect(
     max_attempts: Annotated[int | None, typer.Option(help="Give up after this many attempts "
                                                           "(default 3 x episodes + 10).")] = None,
     valid_fraction: Annotated[float, typer.Option(help="Share of demos in mask/valid.")] = 0.1,
+    actions: Annotated[str, typer.Option(help="absolute (what sahorizon trains on) or delta: record under "
+                                              "robosuite's delta OSC, the convention of robomimic's published "
+                                              "files (`sahorizon data to-absolute` converts).")] = "absolute",
 ) -> None:
     """Collect scripted-expert demonstrations (successful episodes only) into OUT."""
     from sahorizon.experts.collect import CollectConfig
     from sahorizon.experts.collect import collect as run_collect
 
     try:
-        cfg = CollectConfig(task, episodes, out, seed, workers, max_attempts, valid_fraction)
+        cfg = CollectConfig(task, episodes, out, seed, workers, max_attempts, valid_fraction, actions)
     except (KeyError, ValueError) as err:
         raise typer.BadParameter(str(err)) from None
     try:

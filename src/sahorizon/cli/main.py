@@ -10,6 +10,7 @@ import typer
 from sahorizon.cli import attention as attention_cmd
 from sahorizon.cli import benchmark as benchmark_cmd
 from sahorizon.cli import collect as collect_cmd
+from sahorizon.cli import data as data_cmd
 from sahorizon.cli import evaluate as evaluate_cmd
 from sahorizon.cli import report as report_cmd
 from sahorizon.cli import serve as serve_cmd
@@ -25,6 +26,7 @@ app = typer.Typer(
 app.command("collect")(collect_cmd.collect)
 app.command("render-images")(collect_cmd.render_images)
 app.command("inspect")(collect_cmd.inspect)
+app.add_typer(data_cmd.app, name="data")
 app.add_typer(train_cmd.app, name="train")
 app.command("eval")(evaluate_cmd.evaluate)
 app.add_typer(attention_cmd.app, name="attention")

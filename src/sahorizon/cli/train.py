@@ -28,6 +28,9 @@ Threads = Annotated[int, typer.Option(help="torch threads.")]
 Resume = Annotated[bool, typer.Option("--resume", help="Continue the interrupted run in OUT exactly.")]
 Steps = Annotated[int | None, typer.Option(help="Gradient steps (default: task preset; lift 3000).")]
 WarmupSteps = Annotated[int, typer.Option(help="Linear warm-up steps.")]
+FilterKey = Annotated[str | None, typer.Option(help="Only the demos of mask/KEY (robomimic's filter keys: MH's "
+                                                    "better / okay / worse, 20_percent_train with its _valid "
+                                                    "sibling, ...), split by mask/train and mask/valid.")]
 
 
 @app.command("policy")
@@ -57,6 +60,7 @@ def policy(
                                                    "32 is the half-width one; a multiple of 16).")] = 64,
     crop: Annotated[int | None, typer.Option(help="Random-crop size while training (default: the frames' size "
                                                   "- 8, DP's 76 of 84; the centre crop at inference).")] = None,
+    filter_key: FilterKey = None,
     eval_every: EvalEvery = 0,
     eval_episodes: EvalEpisodes = 10,
     eval_workers: EvalWorkers = 1,
@@ -77,7 +81,7 @@ def policy(
                           warmup_steps=warmup_steps, pred_horizon=pred_horizon, obs_horizon=obs_horizon, down_dims=dims, sampler=sampler,
                           prediction_type=prediction_type, cameras=tuple(camera or ()), vision_width=vision_width,
                           obs_keys=tuple(obs_key) if obs_key else None,
-                          crop=crop, eval_every=eval_every, eval_episodes=eval_episodes, eval_workers=eval_workers,
+                          crop=crop, filter_key=filter_key, eval_every=eval_every, eval_episodes=eval_episodes, eval_workers=eval_workers,
                           exec_horizon=exec_horizon, keep_best=keep_best, save_every=save_every, threads=threads)
     except ValueError as err:
         raise typer.BadParameter(str(err)) from None

@@ -49,6 +49,9 @@ def scores(
     obs_key: Annotated[list[str] | None, typer.Option(help="Observation key SA is measured in (repeat the option; "
                                                            "default the low-dim state keys; e.g. vae_latent and the "
                                                            "robot0_* keys for images, `attention encode`).")] = None,
+    filter_key: Annotated[str | None, typer.Option(help="Only DATA's demos in mask/KEY (robomimic's filter keys: "
+                                                        "MH's better / okay / worse, ...); held out: those of them "
+                                                        "in mask/valid.")] = None,
     seed: Annotated[int, typer.Option(help="Training seed (fold k uses seed + k).")] = 0,
     threads: Annotated[int, typer.Option(help="torch threads.")] = 2,
     resume: Annotated[bool, typer.Option("--resume", help="Continue an interrupted run in OUT exactly.")] = False,
@@ -66,7 +69,7 @@ def scores(
                               threads=threads)
         features = FeatureConfig(keys=tuple(obs_key)) if obs_key else FeatureConfig()
         cfg = ScoreTrainConfig(str(data), str(out), tuple(str(p) for p in extra_data or ()), window, seed, est,
-                               features, folds=folds)
+                               features, folds=folds, filter_key=filter_key)
     except ValueError as err:
         raise typer.BadParameter(str(err)) from None
     result = _run(out, lambda p: train_scores(cfg, resume=resume, progress=p, overwrite=overwrite))

@@ -45,6 +45,7 @@ class SequenceDataset(Dataset):
         split: str | None = "train",
         rot6d: bool = True,
         image_keys: Sequence[str] = (),
+        filter_key: str | None = None,
     ) -> None:
         if obs_horizon < 1 or pred_horizon < 1:
             raise ValueError(f"obs_horizon and pred_horizon must be >= 1, got {obs_horizon} and {pred_horizon}")
@@ -61,9 +62,13 @@ class SequenceDataset(Dataset):
         if overlap:
             raise ValueError(f"keys {sorted(overlap)} are given as both low-dim and image keys")
         with DemoFile(self.path, task=task, obs_keys=self.obs_keys + self.image_keys) as f:
-            names = f.demo_names if split is None else f.split(split)
+            if split is None:
+                names = f.demo_names if filter_key is None else f.split(filter_key)
+            else:
+                names = f.select(split, filter_key)
             if not names:
                 which = "the file" if split is None else f"mask/{split}"
+                which += "" if filter_key is None else f" within filter key {filter_key!r}"
                 raise ValueError(f"{self.path}: {which} has no demos; cannot build a dataset from it")
             self.task = f.task
             episodes = [f.load(n) for n in names]

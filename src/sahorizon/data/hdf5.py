@@ -438,6 +438,22 @@ class DemoFile:
             raise KeyError(f"{self._path}: no mask {name!r}; available: {', '.join(sorted(self._masks)) or '(none)'}")
         return list(self._masks[name])
 
+    def select(self, split: str, filter_key: str | None = None) -> list[str]:
+        """The demos of ``mask/<split>`` (``train``, ``valid``) within the filter key ``mask/<filter_key>``.
+
+        robomimic's own pairs come first: a filter key ``K_train`` (``20_percent_train``,
+        ``better_operator_1_train``) with a sibling ``mask/K_<split>`` gives that sibling. Otherwise
+        the demos of ``mask/<split>`` that ``mask/<filter_key>`` holds (MH's ``better``, ``okay``,
+        ``worse``: that quality's share of the split). ``filter_key`` None: ``mask/<split>`` itself.
+        """
+        if filter_key is None:
+            return self.split(split)
+        base = filter_key.removesuffix("_train")
+        if base != filter_key and f"{base}_{split}" in self._masks:
+            return self.split(f"{base}_{split}")
+        keep = set(self.split(filter_key))
+        return [n for n in self.split(split) if n in keep]
+
     def obs_shapes(self) -> dict[str, tuple[int, ...]]:
         """Per-frame shape of every obs key in the first demo (all keys, not only ``obs_keys``)."""
         if not self._demo_names:
@@ -509,6 +525,15 @@ def split_settings(path: str | Path) -> tuple[float, int] | None:
     except OSError:
         return None
     return None
+
+
+def copy_masks(source: str | Path, out: str | Path) -> None:
+    """Make ``out``'s masks ``source``'s, member for member (the same split, every filter key)."""
+    with h5py.File(source, "r") as src, h5py.File(out, "a") as dst:
+        if "mask" in dst:
+            del dst["mask"]
+        if "mask" in src:
+            src.copy(src["mask"], dst, name="mask")
 
 
 def stored_image_keys(path: str | Path) -> list[str]:

@@ -111,13 +111,11 @@ class DisturbedEnv:
         return np.array(sim.data.qpos[addr: addr + 3])
 
     def gripper_position(self) -> np.ndarray:
-        sim = self.env.raw.sim
-        return np.array(sim.data.site_xpos[self.env.raw.robots[0].eef_site_id["right"]])
+        return self.env.eef_site_pose()[0]
 
     def push_direction(self) -> np.ndarray:
         """``(3,)`` unit vector: the gripper site's x-axis projected on the table, times the episode's sign."""
-        sim = self.env.raw.sim
-        xmat = np.array(sim.data.site_xmat[self.env.raw.robots[0].eef_site_id["right"]]).reshape(3, 3)
+        xmat = self.env.eef_site_pose()[1]
         axis = np.array([xmat[0, 0], xmat[1, 0], 0.0])
         norm = np.linalg.norm(axis)
         axis = np.array([1.0, 0.0, 0.0]) if norm < 1e-6 else axis / norm  # gripper pointing along x: any horizontal

@@ -20,10 +20,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import h5py
 import numpy as np
 
-from sahorizon.data.hdf5 import IMAGE_SUFFIX, DemoFile, DemoFileError, DemoWriter, Episode
+from sahorizon.data.hdf5 import IMAGE_SUFFIX, DemoFile, DemoFileError, DemoWriter, Episode, copy_masks
 from sahorizon.progress import Progress, emit
 
 
@@ -61,15 +60,6 @@ def _open_source(source: Path) -> tuple[DemoFile, list[str]]:
         f.close()
         raise DemoFileError(f"{source}: env_name {f.env_name!r} is not one of our tasks")
     return f, keys
-
-
-def _copy_masks(source: Path, out: Path) -> None:
-    """Make ``out``'s masks the source's, member for member (the same split)."""
-    with h5py.File(source, "r") as src, h5py.File(out, "a") as dst:
-        if "mask" in dst:
-            del dst["mask"]
-        if "mask" in src:
-            src.copy(src["mask"], dst, name="mask")
 
 
 def render_demos(source: str | Path, out: str | Path, cameras: Sequence[str] = ("agentview", "robot0_eye_in_hand"),
@@ -123,7 +113,7 @@ def render_demos(source: str | Path, out: str | Path, cameras: Sequence[str] = (
                 demos = len(writer.demo_names)
         finally:
             env.close()
-    _copy_masks(source, out)
+    copy_masks(source, out)
     return RenderSummary(out, demos, rendered, frames, time.perf_counter() - start)
 
 

@@ -3,7 +3,9 @@
 Actions are 7-D and absolute in the world frame: ``[x, y, z, ax, ay, az, gripper]`` with the
 rotation as an axis-angle vector of the gripper *site* orientation (the frame robosuite's
 absolute OSC tracks) and gripper -1 open / +1 closed. Absolute actions are not clipped to
-``action_spec``.
+``action_spec``. ``EnvConfig(actions="delta")`` builds robosuite's default delta OSC instead
+(robomimic's published datasets' convention, :mod:`sahorizon.data.actions`), for recording demos
+in that convention; policies always run absolute.
 """
 
 from __future__ import annotations
@@ -52,9 +54,12 @@ class EnvConfig:
     # Seeds what robosuite draws once, when it builds the model (Lift's cube size), so that every
     # process builds the same world; per-episode randomness comes from ``reset(seed)``.
     model_seed: int = 0
+    actions: str = "absolute"  # or "delta": robosuite's default delta OSC (module docstring)
 
     def __post_init__(self) -> None:
         get_task(self.task)  # validates the name
+        if self.actions not in ("absolute", "delta"):
+            raise ValueError(f"actions must be 'absolute' or 'delta', got {self.actions!r}")
         if self.image_size <= 0:
             raise ValueError(f"image_size must be positive, got {self.image_size}")
         if self.horizon is not None and self.horizon <= 0:
@@ -69,14 +74,16 @@ class EnvConfig:
         return self.horizon if self.horizon is not None else self.spec.horizon
 
 
-def absolute_osc_controller_config() -> dict[str, Any]:
-    """robosuite's BASIC composite config with the arm switched to absolute world-frame poses."""
+def absolute_osc_controller_config(delta: bool = False) -> dict[str, Any]:
+    """robosuite's BASIC composite config with the arm switched to absolute world-frame poses
+    (``delta``: left as robosuite's default, delta poses in the base frame)."""
     cfg = load_composite_controller_config(controller="BASIC", robot="Panda")
     cfg = copy.deepcopy(cfg)
     # Drop parts the Panda lacks so robosuite does not warn about them on every env.
     cfg["body_parts"] = {"right": cfg["body_parts"]["right"]}
-    cfg["body_parts"]["right"]["input_type"] = "absolute"
-    cfg["body_parts"]["right"]["input_ref_frame"] = "world"
+    if not delta:
+        cfg["body_parts"]["right"]["input_type"] = "absolute"
+        cfg["body_parts"]["right"]["input_ref_frame"] = "world"
     return cfg
 
 
@@ -98,7 +105,7 @@ class RobosuiteEnv:
         cams = list(self.config.cameras)
         kwargs: dict[str, Any] = dict(
             robots=["Panda"],
-            controller_configs=absolute_osc_controller_config(),
+            controller_configs=absolute_osc_controller_config(delta=self.config.actions == "delta"),
             has_renderer=False,
             has_offscreen_renderer=bool(cams),
             use_camera_obs=bool(cams),
@@ -162,6 +169,16 @@ class RobosuiteEnv:
         self._env.sim.set_state_from_flattened(state)
         self._env.sim.forward()
         return self._observe()
+
+    def eef_site_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """The gripper site's world pose now: position ``(3,)`` and rotation matrix ``(3, 3)`` (what
+        the OSC tracks and ``robot0_eef_pos`` reports)."""
+        data, site = self._env.sim.data, self._env.robots[0].eef_site_id["right"]
+        return np.array(data.site_xpos[site]), np.array(data.site_xmat[site]).reshape(3, 3)
+
+    def base_rotation(self) -> np.ndarray:
+        """``(3, 3)``: the orientation of the robot base, the frame of robosuite 1.5's delta inputs."""
+        return np.array(self._env.robots[0].part_controllers["right"].origin_ori)
 
     # ----------------------------------------------------------------- helpers
     def _observe(self) -> Obs:

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from sahorizon.data.hdf5 import DemoWriter
+from sahorizon.data.actions import declared
 from sahorizon.envs.robosuite_env import EnvConfig, RobosuiteEnv
 from sahorizon.experts import get_expert
 from sahorizon.experts.rollout import ExpertResult, run_expert
@@ -30,9 +31,10 @@ class CollectConfig:
     workers: int = 1
     max_attempts: int | None = None  # default: 3x episodes (+10) before giving up
     valid_fraction: float = 0.1
+    actions: str = "absolute"  # or "delta": record under robosuite's delta OSC (data.actions)
 
     def __post_init__(self) -> None:
-        EnvConfig(self.task)  # validates the task name
+        EnvConfig(self.task, actions=self.actions)  # validates the task name and the convention
         if self.episodes <= 0:
             raise ValueError(f"episodes must be positive, got {self.episodes}")
         if self.workers <= 0:
@@ -65,9 +67,9 @@ class CollectSummary:
 _worker: tuple[RobosuiteEnv, object] | None = None
 
 
-def _init_worker(task: str) -> None:
+def _init_worker(task: str, actions: str = "absolute") -> None:
     global _worker
-    _worker = (RobosuiteEnv(EnvConfig(task)), get_expert(task))
+    _worker = (RobosuiteEnv(EnvConfig(task, actions=actions)), get_expert(task))
 
 
 def _attempt(seed: int) -> ExpertResult:
@@ -79,12 +81,12 @@ def _attempt(seed: int) -> ExpertResult:
 def _results(cfg: CollectConfig, seeds: range) -> Iterator[ExpertResult]:
     """Results in seed order; one process in-line, else a pool (terminated when we stop early)."""
     if cfg.workers == 1:
-        _init_worker(cfg.task)
+        _init_worker(cfg.task, cfg.actions)
         for s in seeds:
             yield _attempt(s)
         return
     ctx = mp.get_context("spawn")  # MuJoCo/OpenGL state does not survive fork well
-    pool = ctx.Pool(cfg.workers, initializer=_init_worker, initargs=(cfg.task,))
+    pool = ctx.Pool(cfg.workers, initializer=_init_worker, initargs=(cfg.task, cfg.actions))
     try:
         yield from pool.imap(_attempt, seeds, chunksize=1)
     finally:
@@ -99,11 +101,15 @@ def collect(cfg: CollectConfig, progress: Progress | None = None) -> CollectSumm
     output that holds something other than demonstrations is refused (``outputs.guard_output``).
     """
     guard_output(cfg.out, DEMOS)
-    env = RobosuiteEnv(EnvConfig(cfg.task))
+    env = RobosuiteEnv(EnvConfig(cfg.task, actions=cfg.actions))
     env_args = env.env_args()
     env.close()
     with DemoWriter(cfg.out, env_args, valid_fraction=cfg.valid_fraction, mask_seed=cfg.seed,
                     keep_split=True) as writer:
+        have, want = declared(writer.env_args).kind, declared(env_args).kind
+        if have != want:
+            raise ValueError(f"{cfg.out}: holds demos with {have} actions; adding {want} ones would mix the "
+                             f"conventions (another --out, or --actions {have})")
         seeds_done = writer.demo_seeds()
         start = max(seeds_done) + 1 if seeds_done else cfg.seed
         summary = CollectSummary(cfg.out, writer.num_demos, 0, 0,

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sahorizon.data.actions import absolute_to_delta, declared
 from sahorizon.data.hdf5 import Episode
 from sahorizon.envs.robosuite_env import RobosuiteEnv
 from sahorizon.experts.base import Expert
@@ -24,8 +25,11 @@ def run_expert(env: RobosuiteEnv, expert: Expert, seed: int, extra_steps: int = 
     """One episode from ``reset(seed)``; the expert's noise is drawn from the same seed.
 
     Recording stops at the first successful step (plus ``extra_steps``), as robomimic's PH
-    demonstrations end once the task is done, or at the env's step limit.
+    demonstrations end once the task is done, or at the env's step limit. Under a delta controller
+    (``EnvConfig(actions="delta")``) each absolute expert action is sent, and recorded, as the delta
+    input that reaches for it from the pose at that step (``data.actions.absolute_to_delta``).
     """
+    scale = declared(env.env_args()).scale if env.config.actions == "delta" else None
     rng = np.random.default_rng([seed, 1])  # distinct stream from the env's placement draw
     obs = env.reset(seed)
     keys = LOW_DIM_KEYS + tuple(f"{c}_image" for c in env.config.cameras)
@@ -37,6 +41,9 @@ def run_expert(env: RobosuiteEnv, expert: Expert, seed: int, extra_steps: int = 
         for k in keys:
             frames[k].append(obs[k])
         states.append(env.get_state())
+        if scale is not None:
+            pos, rot = env.eef_site_pose()
+            action = absolute_to_delta(np.asarray(action)[None], pos[None], rot[None], scale, env.base_rotation())[0]
         step = env.step(action)
         for k in keys:
             next_frames[k].append(step.obs[k])

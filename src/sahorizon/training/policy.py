@@ -9,6 +9,7 @@ from typing import Any
 
 import torch
 
+from sahorizon.data.actions import require_absolute
 from sahorizon.data.dataset import SequenceDataset, fit_normalizer
 from sahorizon.data.hdf5 import DemoFile
 from sahorizon.outputs import POLICY_RUN
@@ -42,6 +43,7 @@ class TrainConfig:
     cameras: tuple[str, ...] = ()  # a vision policy's cameras (the data's obs/<camera>_image; issue J)
     vision_width: int = 64  # the image encoder's first-stage channels (64: ResNet-18's, 32: half width)
     crop: int | None = None  # random-crop size while training (None: the frames' size - 8, DP's 76 of 84)
+    filter_key: str | None = None  # train on mask/train within this mask (robomimic's; DemoFile.select)
     eval_every: int = 0  # steps between selection rollouts; 0 = none (best = final)
     eval_episodes: int = 10
     eval_workers: int = 1
@@ -114,13 +116,14 @@ def train_policy(cfg: TrainConfig, resume: bool = False,
     torch.set_num_threads(cfg.threads)
     out = Path(cfg.out)
     open_run(out, POLICY_RUN, cfg, TrainConfig.from_dict, resume, overwrite, inputs=(cfg.data,))
-    task = demo_task(cfg.data, cfg.obs_keys)
+    task = demo_task(cfg.data, cfg.obs_keys, cfg.filter_key)
     preset = get_task(task).preset  # T_H, selection T_a and steps live in the task table
     pred_horizon = cfg.pred_horizon or preset.pred_horizon
     total = cfg.steps or preset.steps
     vision = VisionEncoderConfig(cameras=cfg.cameras) if cfg.cameras else None  # checks the names
     dataset = SequenceDataset(cfg.data, task=task, obs_keys=cfg.obs_keys, obs_horizon=cfg.obs_horizon,
-                              pred_horizon=pred_horizon, split="train", image_keys=vision.keys if vision else ())
+                              pred_horizon=pred_horizon, split="train", image_keys=vision.keys if vision else (),
+                              filter_key=cfg.filter_key)
     if vision is not None:
         size = dataset.image_shape[0]  # type: ignore[index]
         vision = replace(vision, image_size=size, crop=cfg.crop or size - 8, width=cfg.vision_width)
@@ -143,8 +146,10 @@ def train_policy(cfg: TrainConfig, resume: bool = False,
     return TrainResult(out, result.steps, result.final_loss, result.seconds, best)
 
 
-def demo_task(data: str | Path, obs_keys: tuple[str, ...]) -> str:
-    """The task of a demonstration file with a train split, or a one-line error naming the file."""
+def demo_task(data: str | Path, obs_keys: tuple[str, ...], filter_key: str | None = None) -> str:
+    """The task of a demonstration file of absolute actions with a train split (and the filter key, if
+    one is given), or a one-line error naming the file."""
+    require_absolute(data)
     with DemoFile(data, obs_keys=obs_keys) as demos:
         task = demos.task
         if task is None:
@@ -152,4 +157,6 @@ def demo_task(data: str | Path, obs_keys: tuple[str, ...]) -> str:
         if "train" not in demos.mask_names:
             raise ValueError(f"{data}: no mask/train split to train on (masks: {', '.join(demos.mask_names) or 'none'}; "
                              f"`sahorizon collect` writes mask/train and mask/valid)")
+        if filter_key is not None and filter_key not in demos.mask_names:
+            raise ValueError(f"{data}: no mask/{filter_key} for --filter-key (masks: {', '.join(demos.mask_names)})")
     return task

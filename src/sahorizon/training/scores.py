@@ -45,6 +45,7 @@ from sahorizon.attention.estimator import (
 from sahorizon.attention.features import FeatureConfig, FeatureMap
 from sahorizon.attention.labels import CROSSFIT_FILE, CrossFitScores, ScoreModel, episode_pairs
 from sahorizon.attention.score import ScoreNet, ScoreNetConfig
+from sahorizon.data.actions import require_absolute
 from sahorizon.data.hdf5 import DemoFile, Episode
 from sahorizon.data.normalizer import MinMaxNormalizer
 from sahorizon.outputs import CROSSFIT, SCORES, TRAINING, guard_output, kind_of
@@ -154,6 +155,7 @@ class ScoreTrainConfig:
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
     features: FeatureConfig = field(default_factory=FeatureConfig)
     folds: int = 1  # > 1: cross-fitted models, one per fold
+    filter_key: str | None = None  # only the demos of DATA's mask/<filter_key> (held out: DemoFile.select's valid)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "extra_data", tuple(str(p) for p in self.extra_data))
@@ -163,20 +165,38 @@ class ScoreTrainConfig:
             raise ValueError(f"folds must be >= 1, got {self.folds}")
 
 
-def load_demos(paths: Sequence[str | Path], keys: Sequence[str]) -> tuple[str | None, list[Episode], list[Episode]]:
-    """``(task, train episodes, held-out episodes)``; extra files contribute all their demos to training."""
+def load_demos(paths: Sequence[str | Path], keys: Sequence[str],
+               filter_key: str | None = None) -> tuple[str | None, list[Episode], list[Episode]]:
+    """``(task, train episodes, held-out episodes)``; extra files contribute all their demos to training.
+    With ``filter_key`` the first file contributes only its ``mask/<filter_key>`` demos, holding out
+    ``select("valid", filter_key)``."""
     task, train, valid = None, [], []
     for i, path in enumerate(paths):
+        require_absolute(path)
         with DemoFile(path, obs_keys=tuple(keys)) as f:
             if task is not None and f.task != task:
                 raise ValueError(f"{path}: task {f.task!r} differs from {paths[0]}'s {task!r}")
             task = f.task
-            held = set(f.split("valid")) if i == 0 and "valid" in f.mask_names else set()
+            names = filtered_names(f, filter_key) if i == 0 else f.demo_names
+            held = set(f.select("valid", filter_key)) if i == 0 and "valid" in f.mask_names else set()
             if i == 0 and not held:
-                raise ValueError(f"{path}: no mask/valid demos to choose the label noise level on")
-            for name in f.demo_names:
+                which = "" if filter_key is None else f" within filter key {filter_key!r}"
+                raise ValueError(f"{path}: no mask/valid demos{which} to choose the label noise level on")
+            for name in names:
                 (valid if name in held else train).append(f.load(name))
     return task, train, valid
+
+
+def filtered_names(f: DemoFile, filter_key: str | None) -> list[str]:
+    """Every demo of ``f``, or those of ``mask/<filter_key>`` (a one-line error naming the masks there are)."""
+    if filter_key is None:
+        return f.demo_names
+    if filter_key not in f.mask_names:
+        raise ValueError(f"{f.path}: no mask/{filter_key} for --filter-key (masks: {', '.join(f.mask_names) or 'none'})")
+    base = filter_key.removesuffix("_train")
+    pair = [m for m in (filter_key, f"{base}_valid") if m in f.mask_names] if base != filter_key else [filter_key]
+    keep = {n for m in pair for n in f.split(m)}
+    return [n for n in f.demo_names if n in keep]
 
 
 def _with_floors(cfg: EstimatorConfig, features: FeatureMap) -> EstimatorConfig:
@@ -205,7 +225,7 @@ def train_scores(cfg: ScoreTrainConfig, resume: bool = False, progress: Progress
     state = out / "state"
     if state.exists() and not resume:
         raise FileExistsError(f"{out} already holds a training state; pass --resume to continue it or choose another --out")
-    task, train, valid = load_demos([cfg.data, *cfg.extra_data], cfg.features.keys)
+    task, train, valid = load_demos([cfg.data, *cfg.extra_data], cfg.features.keys, cfg.filter_key)
     frames = {k: np.concatenate([ep.obs[k] for ep in train]) for k in cfg.features.keys}
     features = FeatureMap.fit(frames, cfg.features, task=task)
     pairs = [episode_pairs(ep, features, cfg.window) for ep in train + valid]
@@ -232,8 +252,9 @@ def _train_crossfit(cfg: ScoreTrainConfig, resume: bool,
     if any((out / f"fold_{k}" / "state").exists() for k in range(cfg.folds)) and not resume:
         raise FileExistsError(f"{out} already holds a training state; pass --resume to continue it or choose another --out")
     keys = cfg.features.keys
+    require_absolute(cfg.data)
     with DemoFile(cfg.data, obs_keys=tuple(keys)) as f:
-        task, names = f.task, list(f.demo_names)
+        task, names = f.task, filtered_names(f, cfg.filter_key)
         main = [f.load(n) for n in names]
     if len(main) < cfg.folds:
         raise ValueError(f"{cfg.data}: {len(main)} demos cannot be split into {cfg.folds} folds")

@@ -1,0 +1,61 @@
+"""``sahorizon data``: users' own demonstration files (action conventions, conversion)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from sahorizon.progress import ProgressBars
+
+app = typer.Typer(help="Users' own demonstration files: which action convention they hold, conversion to ours.",
+                  no_args_is_help=True, add_completion=False)
+
+
+@app.command("convention")
+def convention(
+    path: Annotated[Path, typer.Argument(help="Demonstration file (robomimic layout).")],
+    demos: Annotated[int, typer.Option(help="Demos checked against the end-effector path.")] = 20,
+) -> None:
+    """Say whether PATH holds absolute or delta OSC actions: what its env_args declares and what its
+    actions against the end-effector path show."""
+    from sahorizon.data.actions import convention as detect
+    from sahorizon.data.hdf5 import DemoFileError
+
+    if demos < 1:
+        raise typer.BadParameter(f"--demos must be at least 1, got {demos}")
+    try:
+        found = detect(path, demos)
+    except DemoFileError as err:
+        typer.echo(f"error: {err}", err=True)
+        raise typer.Exit(2) from None
+    typer.echo(f"{path}: {found.describe()}")
+
+
+@app.command("to-absolute")
+def to_absolute(
+    source: Annotated[Path, typer.Argument(help="Demonstration file with delta OSC actions (e.g. robomimic's "
+                                                "published low_dim.hdf5).")],
+    out: Annotated[Path, typer.Argument(help="Output file: the same demos, keys and masks with absolute actions. "
+                                             "An existing one is resumed.")],
+) -> None:
+    """Replay SOURCE's states and write the absolute poses its delta controller reached for (its own
+    scaling and frame), in our axis-angle convention; each converted demo is executed again from its
+    first state and the end-effector path compared with the recorded one."""
+    from sahorizon.data.hdf5 import DemoFileError
+    from sahorizon.envs.absolute import to_absolute as convert
+
+    try:
+        with ProgressBars() as bars:
+            summary = convert(source, out, bars)
+    except (OSError, ValueError, DemoFileError) as err:
+        typer.echo(f"error: {err}", err=True)
+        raise typer.Exit(2) from None
+    typer.echo(f"{summary.path}: {summary.demos} demos ({summary.converted} converted now in {summary.seconds:.0f} s)")
+    stats = summary.stats()
+    if stats:
+        typer.echo(f"  replayed end-effector path vs recorded, {stats['steps']} steps: position median "
+                   f"{stats['position_mm_median']:.2f} mm, max {stats['position_mm_max']:.2f} mm; rotation median "
+                   f"{stats['rotation_deg_median']:.3f} deg, max {stats['rotation_deg_max']:.3f} deg; replayed demos "
+                   f"succeed {stats['replay_success']:.0%}")
