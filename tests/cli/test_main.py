@@ -11,7 +11,7 @@ runner = CliRunner()
 
 @pytest.mark.parametrize("command", ["collect", "inspect", "eval", "calibrate", "benchmark", "train policy",
                                      "train scores", "train forecaster", "attention label", "attention replay",
-                                     "serve", "data convention", "data to-absolute"])
+                                     "serve", "data convention", "data to-absolute", "data from-lerobot"])
 def test_every_command_has_help(command):
     result = runner.invoke(app, [*command.split(), "--help"])
     assert result.exit_code == 0, result.output

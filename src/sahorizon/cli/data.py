@@ -59,3 +59,41 @@ def to_absolute(
                    f"{stats['position_mm_median']:.2f} mm, max {stats['position_mm_max']:.2f} mm; rotation median "
                    f"{stats['rotation_deg_median']:.3f} deg, max {stats['rotation_deg_max']:.3f} deg; replayed demos "
                    f"succeed {stats['replay_success']:.0%}")
+
+
+@app.command("from-lerobot")
+def from_lerobot(
+    source: Annotated[str, typer.Argument(help="LeRobot dataset folder (meta/info.json, data/**/*.parquet), or a "
+                                               "Hub dataset id (needs huggingface_hub and the network).")],
+    out: Annotated[Path, typer.Argument(help="Output HDF5 file (robomimic layout); must not exist.")],
+    task: Annotated[str, typer.Option(help="Our task the dataset was recorded in (lift, can, square, tool_hang).")],
+    obs: Annotated[list[str] | None, typer.Option(help="KEY=FEATURE[:START:STOP]: where one of our observation "
+                                                       "keys (object, robot0_eef_pos, robot0_eef_quat, "
+                                                       "robot0_gripper_qpos) or `states` comes from (repeat; "
+                                                       "default observation.<key>).")] = None,
+    valid_fraction: Annotated[float, typer.Option(help="Share of demos in mask/valid.")] = 0.1,
+) -> None:
+    """Convert a LeRobot dataset with a 7-D absolute OSC pose action space at 20 Hz into our HDF5 layout,
+    or say in one line why its action space cannot be executed in our tasks (needs `sahorizon[lerobot]`)."""
+    from sahorizon.data.hdf5 import DemoFileError
+    from sahorizon.data.lerobot import from_lerobot as convert
+    from sahorizon.data.lerobot import parse_mapping, resolve
+
+    from sahorizon.tasks import get_task
+
+    try:
+        get_task(task)
+        mapping = parse_mapping(obs or [])
+    except KeyError as err:
+        raise typer.BadParameter(err.args[0]) from None
+    except ValueError as err:
+        raise typer.BadParameter(str(err)) from None
+    try:
+        summary = convert(resolve(source), out, task, mapping, valid_fraction)
+    except (OSError, ValueError, RuntimeError, DemoFileError) as err:
+        typer.echo(f"error: {err}", err=True)
+        raise typer.Exit(2) from None
+    typer.echo(f"{summary.path}: {summary.demos} demos, {summary.frames} frames")
+    typer.echo("  keys: " + ", ".join(f"{k} <- {v}" for k, v in summary.keys.items()))
+    if summary.skipped:
+        typer.echo("  not converted: " + ", ".join(summary.skipped))
