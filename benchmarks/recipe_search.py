@@ -22,6 +22,7 @@ import argparse
 import json
 import shlex
 import shutil
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -69,7 +70,10 @@ def main() -> None:
                    "--steps", str(args.steps), "--eval-every", str(args.eval_every), "--eval-episodes",
                    str(args.eval_episodes), "--threads", "1", *extra, *(["--resume"] if (run / "state").exists() else [])]
             print(" ".join(cmd), flush=True)
-            done = subprocess.run(cmd)
+            child = subprocess.Popen(cmd)
+            # a SIGTERM to this script stops the run as Ctrl-C does (its state saved), then this script
+            signal.signal(signal.SIGTERM, lambda signum, frame: child.send_signal(signal.SIGTERM))
+            done = subprocess.CompletedProcess(cmd, child.wait())
             if done.returncode != 0:
                 rows.append(run_row(name, extra, run))
                 (args.out / "rows.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))

@@ -76,8 +76,8 @@ def from_lerobot(
     """Convert a LeRobot dataset with a 7-D absolute OSC pose action space at 20 Hz into our HDF5 layout,
     or say in one line why its action space cannot be executed in our tasks (needs `sahorizon[lerobot]`)."""
     from sahorizon.data.hdf5 import DemoFileError
-    from sahorizon.data.lerobot import from_lerobot as convert
-    from sahorizon.data.lerobot import parse_mapping, resolve
+    from sahorizon.envs.lerobot import from_lerobot as convert
+    from sahorizon.envs.lerobot import parse_mapping, resolve
 
     from sahorizon.tasks import get_task
 

@@ -12,7 +12,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from sahorizon.data.hdf5 import DemoFile, DemoFileError
-from sahorizon.data.lerobot import Source, from_lerobot, parse_mapping, resolve
+from sahorizon.envs.lerobot import Source, from_lerobot, parse_mapping, resolve
 
 STATE = ("robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos")  # observation.state = these, 9 wide
 
