@@ -29,6 +29,29 @@ def test_one_process_is_rank_0_of_1_and_changes_nothing(monkeypatch):
     assert step_generator(shared) is shared  # the single-process draws stay what they were
 
 
+def test_the_device_option(lift_demos, tmp_path):
+    """``--device``: a one-line error where the device is not there; on a machine with a GPU a few
+    steps on it, loadable on the CPU (there is none here, so this half runs only where there is)."""
+    from sahorizon.policies import load_policy
+    from sahorizon.training.distributed import use_device
+    from sahorizon.training.policy import TrainConfig, train_policy
+
+    tiny = dict(steps=3, batch_size=8, pred_horizon=8, down_dims=(16, 32), warmup_steps=1, threads=1)
+    try:
+        with pytest.raises(ValueError, match="choose cpu or cuda"):
+            use_device("mps")
+        if not torch.cuda.is_available():
+            with pytest.raises(ValueError, match=r"--device cuda: torch sees no CUDA GPU"):
+                train_policy(TrainConfig(data=str(lift_demos), out=str(tmp_path / "gpu"), device="cuda", **tiny))
+        else:
+            train_policy(TrainConfig(data=str(lift_demos), out=str(tmp_path / "gpu"), device="cuda", **tiny))
+            policy = load_policy(tmp_path / "gpu" / "final")
+            assert next(policy.parameters()).device.type == "cpu"
+        assert use_device("cpu") == torch.device("cpu")
+    finally:
+        use_device("cpu")
+
+
 def test_a_world_without_torchrun_names_the_launcher(monkeypatch):
     monkeypatch.setenv("WORLD_SIZE", "2")
     for key in ("RANK", "MASTER_ADDR", "MASTER_PORT"):

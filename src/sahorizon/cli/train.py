@@ -25,6 +25,8 @@ ExecHorizon = Annotated[int | None, typer.Option(help="Fixed T_a in selection ro
 KeepBest = Annotated[int, typer.Option(help="Checkpoints kept by selection success.")]
 SaveEvery = Annotated[int, typer.Option(help="Steps between resumable-state saves.")]
 Threads = Annotated[int, typer.Option(help="torch threads.")]
+Device = Annotated[str, typer.Option(help="cpu, or cuda[:N] (under torchrun each process the GPU of its "
+                                          "LOCAL_RANK, NCCL; not tested here, where there is no GPU).")]
 Resume = Annotated[bool, typer.Option("--resume", help="Continue the interrupted run in OUT exactly.")]
 Steps = Annotated[int | None, typer.Option(help="Gradient steps (default: task preset; lift 3000).")]
 WarmupSteps = Annotated[int, typer.Option(help="Linear warm-up steps.")]
@@ -68,6 +70,7 @@ def policy(
     keep_best: KeepBest = 5,
     save_every: SaveEvery = 500,
     threads: Threads = 2,
+    device: Device = "cpu",
     resume: Resume = False,
     overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace OUT if it holds something else "
                                             "(a demo file, a policy, another model, rows); refused otherwise.")] = False,
@@ -82,7 +85,8 @@ def policy(
                           prediction_type=prediction_type, cameras=tuple(camera or ()), vision_width=vision_width,
                           obs_keys=tuple(obs_key) if obs_key else None,
                           crop=crop, filter_key=filter_key, eval_every=eval_every, eval_episodes=eval_episodes, eval_workers=eval_workers,
-                          exec_horizon=exec_horizon, keep_best=keep_best, save_every=save_every, threads=threads)
+                          exec_horizon=exec_horizon, keep_best=keep_best, save_every=save_every, threads=threads,
+                          device=device)
     except ValueError as err:
         raise typer.BadParameter(str(err)) from None
     _run(lambda bars: train_policy(cfg, resume=resume, progress=bars, overwrite=overwrite), out)
@@ -149,6 +153,7 @@ def consistency(
     keep_best: KeepBest = 5,
     save_every: SaveEvery = 500,
     threads: Threads = 2,
+    device: Device = "cpu",
     resume: Resume = False,
     overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace OUT if it holds something else; "
                                             "refused otherwise.")] = False,
@@ -163,7 +168,8 @@ def consistency(
                             output=output, init=None if init is None else str(init),
                             num_inference_steps=num_inference_steps, eval_every=eval_every,
                             eval_episodes=eval_episodes, eval_workers=eval_workers, exec_horizon=exec_horizon,
-                            keep_best=keep_best, save_every=save_every, threads=threads)
+                            keep_best=keep_best, save_every=save_every, threads=threads,
+                            device=device)
     except ValueError as err:
         raise typer.BadParameter(str(err)) from None
     _run(lambda bars: distill_consistency(cfg, resume=resume, progress=bars, overwrite=overwrite), out)

@@ -25,9 +25,9 @@ from sahorizon.policies.chunk_module import check_choice
 from sahorizon.policies.consistency import DSM_LEVELS, OUTPUT_TEACHER, OUTPUTS, TARGETS, TEACHER_PREDICTIONS
 from sahorizon.progress import Progress
 from sahorizon.tasks import get_task
+from sahorizon.training.distributed import local_batch, use_device
 from sahorizon.training.loop import TrainLoop
 from sahorizon.training.policy import demo_task, loop_config
-from sahorizon.training.distributed import local_batch
 from sahorizon.training.run import open_run, run_selected
 
 
@@ -60,6 +60,7 @@ class DistillConfig:
     save_every: int = 500
     log_every: int = 50
     threads: int = 2
+    device: str = "cpu"  # or "cuda" (training.distributed.use_device; untested here)
 
     def __post_init__(self) -> None:
         for name in ("batch_size", "ode_steps", "num_inference_steps", "eval_episodes", "eval_workers", "keep_best",
@@ -151,10 +152,11 @@ def distill_consistency(cfg: DistillConfig, resume: bool = False, progress: Prog
     resumable, EMA weights, selection rollouts every ``eval_every`` steps; ``best/`` and ``final/``
     are consistency checkpoints that ``load_policy`` reads on their own."""
     torch.set_num_threads(cfg.threads)
+    device = use_device(cfg.device)
     out = Path(cfg.out)
     open_run(out, DISTILL_RUN, cfg, DistillConfig.from_dict, resume, overwrite,
              inputs=(cfg.data, cfg.teacher) + ((cfg.init,) if cfg.init else ()))
-    teacher = load_teacher(cfg.teacher, cfg.output)
+    teacher = load_teacher(cfg.teacher, cfg.output).to(device)
     t = teacher.config
     task = demo_task(cfg.data, t.obs_keys)
     preset = get_task(task).preset
@@ -163,6 +165,7 @@ def distill_consistency(cfg: DistillConfig, resume: bool = False, progress: Prog
     check_layout(teacher, cfg.teacher, dataset, cfg.data)
     student = ConsistencyPolicy.from_teacher(teacher, cfg.num_inference_steps, cfg.output) if cfg.init is None \
         else load_student(cfg.init, teacher, cfg.teacher, cfg.num_inference_steps, cfg.output)
+    student = student.to(device)
     gen = torch.Generator().manual_seed(cfg.seed)
 
     batch = local_batch(cfg.batch_size)  # this process's share (all of it without torchrun)

@@ -2,8 +2,11 @@
 
 ``torchrun --nproc-per-node N --no-python sahorizon train policy ...`` starts N copies of the
 command; each reads torchrun's ``RANK``, ``WORLD_SIZE`` and ``MASTER_ADDR``/``MASTER_PORT`` and
-joins one process group (gloo: the trainers place their models on the CPU). Outside torchrun
-(no ``WORLD_SIZE``, or 1) nothing changes: one process, rank 0 of 1.
+joins one process group: gloo on the CPU, NCCL when the trainer trains on GPUs (``train policy |
+consistency --device cuda``, :func:`use_device`: each process the GPU of its ``LOCAL_RANK``).
+Outside torchrun (no ``WORLD_SIZE``, or 1) nothing changes: one process, rank 0 of 1. The GPU
+path is written for torch's documented NCCL setup and **not tested here** (no GPU on the machines
+this project is built on); the CPU path is.
 
 What the training loop (:mod:`sahorizon.training.loop`) does with N > 1:
 
@@ -35,6 +38,7 @@ import torch.distributed as dist
 from torch import nn
 
 TIMEOUT = timedelta(hours=3)
+_device = torch.device("cpu")  # this process's training device (use_device)
 
 
 @dataclass(frozen=True)
@@ -62,8 +66,27 @@ def ranks() -> Ranks:
     if missing:
         raise RuntimeError(f"WORLD_SIZE={world} without {', '.join(missing)}: launch data-parallel training with "
                            f"torchrun --nproc-per-node N --no-python sahorizon train ...")
-    dist.init_process_group("gloo", timeout=TIMEOUT)
+    dist.init_process_group("nccl" if _device.type == "cuda" else "gloo", timeout=TIMEOUT)
     return Ranks(dist.get_rank(), dist.get_world_size())
+
+
+def use_device(name: str) -> torch.device:
+    """Train on ``name`` (``cpu``, ``cuda`` or ``cuda:N``) in this process; call it before anything
+    else of this module. Under torchrun ``cuda`` is the GPU of the process's ``LOCAL_RANK`` and the
+    process group is NCCL's. A one-line error where the device is not there."""
+    global _device
+    device = torch.device(name)
+    if device.type == "cuda":
+        if not torch.cuda.is_available():
+            raise ValueError(f"--device {name}: torch sees no CUDA GPU (torch {torch.__version__}); train on the CPU "
+                             f"with --device cpu")
+        if device.index is None:
+            device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", "0")))
+        torch.cuda.set_device(device)
+    elif device.type != "cpu":
+        raise ValueError(f"--device {name}: choose cpu or cuda[:N]")
+    _device = device
+    return device
 
 
 def local_batch(batch_size: int) -> int:
@@ -113,7 +136,8 @@ def data_parallel(model: nn.Module, loss):
         return loss
     from torch.nn.parallel import DistributedDataParallel
 
-    return DistributedDataParallel(LossModule(model, loss), find_unused_parameters=True)
+    ids = [_device.index] if _device.type == "cuda" else None  # NCCL: this process's one GPU
+    return DistributedDataParallel(LossModule(model, loss), device_ids=ids, find_unused_parameters=True)
 
 
 def check_replicas(model: nn.Module) -> None:

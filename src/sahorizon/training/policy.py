@@ -19,7 +19,7 @@ from sahorizon.policies.unet import UNetConfig
 from sahorizon.policies.vision import VisionEncoderConfig
 from sahorizon.progress import Progress
 from sahorizon.tasks import LOW_DIM_KEYS, PROPRIO_KEYS, get_task
-from sahorizon.training.distributed import local_batch
+from sahorizon.training.distributed import local_batch, use_device
 from sahorizon.training.loop import LoopConfig, TrainLoop
 from sahorizon.training.run import open_run, run_selected
 
@@ -52,6 +52,7 @@ class TrainConfig:
     save_every: int = 500  # steps between resumable-state saves
     log_every: int = 50
     threads: int = 2
+    device: str = "cpu"  # or "cuda" (training.distributed.use_device; untested here)
 
     def __post_init__(self) -> None:
         if self.obs_keys is None:  # a vision policy sees the object; only the robot's state is given to it
@@ -114,6 +115,7 @@ def train_policy(cfg: TrainConfig, resume: bool = False,
     is saved before re-raising, so ``resume`` continues exactly where it stopped.
     """
     torch.set_num_threads(cfg.threads)
+    device = use_device(cfg.device)
     out = Path(cfg.out)
     open_run(out, POLICY_RUN, cfg, TrainConfig.from_dict, resume, overwrite, inputs=(cfg.data,))
     task = demo_task(cfg.data, cfg.obs_keys, cfg.filter_key)
@@ -133,7 +135,7 @@ def train_policy(cfg: TrainConfig, resume: bool = False,
         pred_horizon=pred_horizon, unet=UNetConfig(down_dims=tuple(cfg.down_dims)), sampler=cfg.sampler,
         prediction_type=cfg.prediction_type, vision=vision)
     torch.manual_seed(cfg.seed)  # weight init
-    model = DiffusionPolicy(policy_cfg, normalizer)
+    model = DiffusionPolicy(policy_cfg, normalizer).to(device)
     gen = torch.Generator().manual_seed(cfg.seed)
     batch = local_batch(cfg.batch_size)  # this process's share (all of it without torchrun)
 
