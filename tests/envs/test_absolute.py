@@ -53,8 +53,14 @@ def test_resumes_and_refuses_what_it_cannot_convert(converted, lift_delta_demos,
         np.testing.assert_array_equal(a["data/demo_1/actions"][()], b["data/demo_1/actions"][()])
     with pytest.raises(DemoFileError, match="already holds absolute actions"):
         to_absolute(lift_demos, tmp_path / "x.hdf5")
+    ours = tmp_path / "ours.hdf5"
+    shutil.copy(lift_demos, ours)
+    before = ours.read_bytes()
     with pytest.raises(ValueError, match="not a conversion of"):
-        to_absolute(lift_delta_demos, lift_demos)
+        to_absolute(lift_delta_demos, ours)
+    assert ours.read_bytes() == before  # refused before anything is written
+    with pytest.raises(FileExistsError, match="also an input"):
+        to_absolute(lift_delta_demos, lift_delta_demos)
 
 
 def test_robosuite_14_layout_converts_the_same(converted, lift_delta_demos, tmp_path):

@@ -30,6 +30,7 @@ import numpy as np
 from sahorizon.data.actions import ABSOLUTE, DELTA, declared, delta_to_absolute
 from sahorizon.data.hdf5 import DemoFile, DemoFileError, DemoWriter, Episode, copy_masks
 from sahorizon.data.rotation import matrix_to_axis_angle
+from sahorizon.outputs import DEMOS, guard_output
 from sahorizon.progress import Progress, emit
 
 
@@ -52,6 +53,18 @@ class ConversionSummary:
         return {"position_mm_median": float(np.median(pos)), "position_mm_max": float(pos.max()),
                 "rotation_deg_median": float(np.median(rot)), "rotation_deg_max": float(rot.max()),
                 "replay_success": float(np.mean(self.replay_success)), "steps": int(pos.size)}
+
+
+def _converted_from(path: Path) -> str | None:
+    """The source an existing output was converted from (None: not a conversion), read without the
+    reader's checks, which a conversion stopped half-way would fail."""
+    try:
+        with h5py.File(path, "r") as f:
+            raw = f["data"].attrs.get("env_args") if "data" in f else None
+        args = json.loads(raw) if raw is not None else {}
+    except (OSError, ValueError):
+        return None
+    return (args.get("converted_from") or {}).get("path")
 
 
 def _rotation_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -98,8 +111,11 @@ def to_absolute(source: str | Path, out: str | Path, progress: Progress | None =
     from sahorizon.envs.robosuite_env import EnvConfig, RobosuiteEnv
 
     source, out = Path(source), Path(out)
-    if source.resolve() == out.resolve():
-        raise ValueError(f"{out}: the output must be another file than the source")
+    guard_output(out, DEMOS, inputs=(source,))
+    if out.exists():  # only a conversion of this source resumes (DemoWriter would rewrite another file's masks)
+        made_from = _converted_from(out)
+        if made_from is None or Path(made_from).resolve() != source.resolve():
+            raise ValueError(f"{out}: holds demos that are not a conversion of {source} (choose another OUT)")
     start = time.perf_counter()
     with DemoFile(source, obs_keys=()) as probe:
         said = declared(probe.env_args)
@@ -120,8 +136,6 @@ def to_absolute(source: str | Path, out: str | Path, progress: Progress | None =
     summary = ConversionSummary(out, 0, 0, 0.0)
     try:
         with DemoFile(source, obs_keys=list(shapes)) as src, DemoWriter(out, env_args) as writer:
-            if writer.env_args.get("converted_from", {}).get("path") != str(source):
-                raise ValueError(f"{out}: holds demos that are not a conversion of {source} (choose another --out)")
             done = set(writer.demo_names)
             todo = [n for n in src.demo_names if n not in done]
             total, steps = sum(src.lengths[n] for n in todo), 0
