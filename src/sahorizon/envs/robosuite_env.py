@@ -74,9 +74,9 @@ class EnvConfig:
         return self.horizon if self.horizon is not None else self.spec.horizon
 
 
-def absolute_osc_controller_config(delta: bool = False) -> dict[str, Any]:
-    """robosuite's BASIC composite config with the arm switched to absolute world-frame poses
-    (``delta``: left as robosuite's default, delta poses in the base frame)."""
+def osc_controller_config(delta: bool = False) -> dict[str, Any]:
+    """robosuite's BASIC composite config for the Panda: the arm on absolute world-frame poses (ours),
+    or with ``delta`` left as robosuite's default, delta poses in the base frame."""
     cfg = load_composite_controller_config(controller="BASIC", robot="Panda")
     cfg = copy.deepcopy(cfg)
     # Drop parts the Panda lacks so robosuite does not warn about them on every env.
@@ -105,7 +105,7 @@ class RobosuiteEnv:
         cams = list(self.config.cameras)
         kwargs: dict[str, Any] = dict(
             robots=["Panda"],
-            controller_configs=absolute_osc_controller_config(delta=self.config.actions == "delta"),
+            controller_configs=osc_controller_config(delta=self.config.actions == "delta"),
             has_renderer=False,
             has_offscreen_renderer=bool(cams),
             use_camera_obs=bool(cams),
