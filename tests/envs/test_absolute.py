@@ -51,7 +51,7 @@ def test_resumes_and_refuses_what_it_cannot_convert(converted, lift_delta_demos,
     assert again.converted == 1 and again.demos == 2
     with h5py.File(out, "r") as a, h5py.File(part, "r") as b:
         np.testing.assert_array_equal(a["data/demo_1/actions"][()], b["data/demo_1/actions"][()])
-    with pytest.raises(DemoFileError, match="already holds absolute actions"):
+    with pytest.raises(DemoFileError, match="already holds absolute actions.*nothing to convert"):
         to_absolute(lift_demos, tmp_path / "x.hdf5")
     ours = tmp_path / "ours.hdf5"
     shutil.copy(lift_demos, ours)
@@ -94,3 +94,35 @@ def test_another_simulator_model_is_named(lift_delta_demos, tmp_path):
         f["data/demo_0"].create_dataset("states", data=np.concatenate([states, states[:, :3]], axis=1))
     with pytest.raises(DemoFileError, match=r"data/demo_0/states: .*shape \(32,\).*model differs"):
         to_absolute(wide, tmp_path / "out.hdf5")
+
+
+def test_old_robosuite_observations_are_rederived_and_refused_until_then(lift_demos, tmp_path):
+    """A file of absolute actions as robosuite 1.4 writes it: Lift's gripper_to_cube_pos is eef − cube
+    there. Training refuses it; the conversion keeps the actions and re-derives the observations."""
+    from sahorizon.data.actions import require_absolute
+
+    old = tmp_path / "lift_abs_14.hdf5"
+    shutil.copy(lift_demos, old)
+    with h5py.File(old, "a") as f:
+        args = json.loads(f["data"].attrs["env_args"])
+        f["data"].attrs["env_args"] = json.dumps({**args, "env_version": "1.4.1"})
+        for name in f["data"]:
+            for group in ("obs", "next_obs"):
+                obj = f["data"][name][group]["object"]
+                flipped = obj[()]
+                flipped[:, 7:10] *= -1  # robosuite 1.4's sign
+                obj[...] = flipped
+    with pytest.raises(DemoFileError, match=r"written by robosuite 1.4.1.*gripper_to_cube_pos.*to-absolute"):
+        require_absolute(old)
+    out = tmp_path / "lift_abs_15.hdf5"
+    summary = to_absolute(old, out)
+    require_absolute(out)
+    assert summary.stats()["position_mm_max"] < 5.0  # absolute actions replayed as recorded
+    assert summary.obs_change["object"] > 0.01 and summary.obs_change["robot0_eef_pos"] < 2e-3
+    with h5py.File(lift_demos, "r") as a, h5py.File(out, "r") as b:
+        for name in a["data"]:
+            np.testing.assert_array_equal(a["data"][name]["actions"][()], b["data"][name]["actions"][()])
+            for group in ("obs", "next_obs"):
+                # our sign again, within the 2 ms substep a step's observation lags its state (~1 mm)
+                np.testing.assert_allclose(b["data"][name][group]["object"][()], a["data"][name][group]["object"][()],
+                                           atol=2e-3)

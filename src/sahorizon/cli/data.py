@@ -41,8 +41,9 @@ def to_absolute(
                                              "An existing one is resumed.")],
 ) -> None:
     """Replay SOURCE's states and write the absolute poses its delta controller reached for (its own
-    scaling and frame), in our axis-angle convention; each converted demo is executed again from its
-    first state and the end-effector path compared with the recorded one."""
+    scaling and frame), in our axis-angle convention, with our observations re-derived from the states
+    (robosuite <= 1.4's differ); each converted demo is executed again from its first state and the
+    end-effector path compared with the recorded one."""
     from sahorizon.data.hdf5 import DemoFileError
     from sahorizon.envs.absolute import to_absolute as convert
 
@@ -59,6 +60,9 @@ def to_absolute(
                    f"{stats['position_mm_median']:.2f} mm, max {stats['position_mm_max']:.2f} mm; rotation median "
                    f"{stats['rotation_deg_median']:.3f} deg, max {stats['rotation_deg_max']:.3f} deg; replayed demos "
                    f"succeed {stats['replay_success']:.0%}")
+    if summary.obs_change:
+        typer.echo("  observations re-derived from the states (largest change from the file's): "
+                   + ", ".join(f"{k} {v:.3g}" for k, v in sorted(summary.obs_change.items())))
 
 
 @app.command("from-lerobot")

@@ -218,8 +218,23 @@ def convention(path: str | Path, demos: int = 20) -> Convention:
     return Convention(Path(path), said, measured(actions, eef, said.scale))
 
 
+def recorded_before_15(env_args: Mapping[str, Any]) -> str | None:
+    """The robosuite version a file was written by, where that is before 1.5 (none recorded: robomimic
+    v0.1's 1.2), else None. Those versions' observations differ from ours (Lift's
+    ``gripper_to_cube_pos`` is ``eef − cube`` there, ``cube − eef`` in 1.5)."""
+    if "converted_from" in env_args:  # our conversion re-derived them
+        return None
+    version = str(env_args.get("env_version") or "1.2 (none recorded)")
+    try:
+        major, minor = (int(x) for x in version.split()[0].split(".")[:2])
+    except ValueError:
+        return None
+    return version if (major, minor) < (1, 5) else None
+
+
 def require_absolute(path: str | Path) -> None:
-    """Raise :class:`DemoFileError` naming the file and the fix unless its actions are absolute poses.
+    """Raise :class:`DemoFileError` naming the file and the fix unless its actions are absolute poses
+    and its observations robosuite 1.5's (a file of robosuite ≤ 1.4 is converted first too).
 
     A file without ``robot0_eef_pos`` cannot be checked against its path and is judged by its
     env_args alone.
@@ -237,3 +252,9 @@ def require_absolute(path: str | Path) -> None:
         note = "" if found.declared.kind == DELTA else f" although env_args says {found.declared.kind}"
         raise DemoFileError(f"{path}: holds delta OSC actions{note}: {found.describe()}; sahorizon's policies execute "
                             f"absolute poses: convert it first with `{FIX.format(path=path)}`")
+    with DemoFile(path, obs_keys=()) as f:
+        old = recorded_before_15(f.env_args)
+    if old is not None:
+        raise DemoFileError(f"{path}: written by robosuite {old}, whose observations differ from 1.5's (e.g. Lift's "
+                            f"gripper_to_cube_pos has the opposite sign); `{FIX.format(path=path)}` re-derives them "
+                            f"from the states (and converts delta actions)")

@@ -5,9 +5,16 @@ For every demo and step the simulator is put in the recorded state, the gripper 
 read there, and the delta input is mapped through the file's own controller scaling and frame to
 the absolute pose it set as the OSC goal (:func:`sahorizon.data.actions.delta_to_absolute`). The
 copy keeps every demo's name, observations (``obs`` and ``next_obs``, every key), states,
-rewards, dones and attributes and every mask of the source (the same split and filter keys); only
-``actions`` and ``env_args`` (our absolute controller, with the source's controller recorded
-under ``converted_from``) change. An interrupted conversion resumes: finished demos are kept.
+rewards, dones and attributes and every mask of the source (the same split and filter keys).
+What changes: ``actions``; ``env_args`` (our absolute controller, the source's controller and
+version under ``converted_from``); and, for a file written by robosuite ≤ 1.4, the observations our
+policies read (``OBS_KEYS``), re-derived from the states in robosuite 1.5's conventions, since 1.4
+differs (Lift's ``gripper_to_cube_pos`` is ``eef − cube`` there, ``cube − eef`` in 1.5): each
+key's largest change from the stored values is reported. (Re-derived observations match their
+state exactly; those a step returns lag it by one 2 ms physics substep, up to 0.66 mm for a
+settling cube in our Lift demos, so a 1.5 file keeps the ones it recorded.) A file of absolute actions written by robosuite ≤ 1.4
+(Diffusion Policy's ``*_abs.hdf5``) goes through for the observations alone. An interrupted
+conversion resumes: finished demos are kept.
 
 Verification: each converted demo is executed again, open loop, from its first state with the
 absolute actions under our absolute OSC, and the gripper site's path is compared with the
@@ -27,11 +34,14 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from sahorizon.data.actions import ABSOLUTE, DELTA, declared, delta_to_absolute
+from sahorizon.data.actions import ABSOLUTE, DELTA, declared, delta_to_absolute, recorded_before_15
 from sahorizon.data.hdf5 import DemoFile, DemoFileError, DemoWriter, Episode, copy_masks
 from sahorizon.data.rotation import matrix_to_axis_angle
 from sahorizon.outputs import DEMOS, guard_output
 from sahorizon.progress import Progress, emit
+from sahorizon.tasks import LOW_DIM_KEYS
+
+OBS_KEYS = LOW_DIM_KEYS  # what our policies read and `collect` writes
 
 
 @dataclass
@@ -43,6 +53,7 @@ class ConversionSummary:
     position_mm: list[np.ndarray] = field(default_factory=list)  # per converted demo: (T-1,) errors
     rotation_deg: list[np.ndarray] = field(default_factory=list)
     replay_success: list[bool] = field(default_factory=list)
+    obs_change: dict[str, float] = field(default_factory=dict)  # re-derived key -> largest change from the file's
 
     def stats(self) -> dict[str, float]:
         """Median and max of the replayed path's errors over every step of the demos converted now."""
@@ -72,19 +83,20 @@ def _rotation_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.degrees(np.linalg.norm(matrix_to_axis_angle(a @ np.swapaxes(b, -1, -2)), axis=-1))
 
 
-def _site_path(env, states: np.ndarray, demo: str, path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """The gripper site's pose ``(T, 3)``, ``(T, 3, 3)`` at each recorded state."""
-    pos, rot = [], []
+def _site_path(env, states: np.ndarray, demo: str, path: Path) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+    """The gripper site's pose ``(T, 3)``, ``(T, 3, 3)`` and our observations ``{key: (T, d)}`` at
+    each recorded state."""
+    pos, rot, obs = [], [], []
     for state in states:
         try:
-            env.set_state(state)
+            obs.append(env.set_state(state))
         except ValueError as err:  # another MuJoCo model (state width)
             raise DemoFileError(f"{path}: data/{demo}/states: {err}; the file's simulator model differs from "
                                 f"robosuite {_robosuite_version()}'s") from None
         p, r = env.eef_site_pose()
         pos.append(p)
         rot.append(r)
-    return np.stack(pos), np.stack(rot)
+    return np.stack(pos), np.stack(rot), {k: np.stack([o[k] for o in obs]) for k in OBS_KEYS}
 
 
 def _robosuite_version() -> str:
@@ -106,6 +118,22 @@ def _replay(env, episode: Episode, actions: np.ndarray) -> tuple[np.ndarray, np.
     return np.stack(pos) if pos else np.zeros((0, 3)), np.stack(rot) if rot else np.zeros((0, 3, 3)), success
 
 
+def _last_next_obs(env, state: np.ndarray, action: np.ndarray) -> dict[str, np.ndarray]:
+    """Our observation after the last recorded step (the state after it is not recorded)."""
+    env.set_state(state)
+    return env.step(action).obs
+
+
+def _rederived(episode_obs, next_obs, ours, after_last) -> tuple[dict, dict | None, dict[str, float]]:
+    """The demo's observations with our keys re-derived from the states (every other key as stored),
+    ``next_obs`` likewise, and each re-derived key's largest difference from the stored values."""
+    obs = {**episode_obs, **ours}
+    nxt = {k: np.concatenate([v[1:], after_last[k][None]]) for k, v in ours.items()}
+    changed = {k: float(np.abs(np.asarray(episode_obs[k], dtype=np.float64) - ours[k]).max())
+               for k in ours if k in episode_obs and np.shape(episode_obs[k]) == ours[k].shape}
+    return obs, (None if next_obs is None else {**next_obs, **nxt}), changed
+
+
 def to_absolute(source: str | Path, out: str | Path, progress: Progress | None = None) -> ConversionSummary:
     """Write ``out``: ``source``'s demos with absolute actions (module docstring)."""
     from sahorizon.envs.robosuite_env import EnvConfig, RobosuiteEnv
@@ -124,11 +152,13 @@ def to_absolute(source: str | Path, out: str | Path, progress: Progress | None =
         if task is None:
             raise DemoFileError(f"{source}: env_name {probe.env_name!r} is not one of our tasks")
         source_args = probe.env_args
-    if said.kind == ABSOLUTE:
-        raise DemoFileError(f"{source}: already holds absolute actions ({said.source}); nothing to convert")
-    if said.kind != DELTA or said.scale is None:
-        raise DemoFileError(f"{source}: data.attrs['env_args'] does not declare a delta OSC_POSE controller "
-                            f"({said.source}); the scaling of its actions is unknown")
+    old = recorded_before_15(source_args)
+    if said.kind == ABSOLUTE and old is None:
+        raise DemoFileError(f"{source}: already holds absolute actions ({said.source}) and robosuite "
+                            f"{source_args.get('env_version')}'s observations; nothing to convert")
+    if said.kind not in (ABSOLUTE, DELTA) or (said.kind == DELTA and said.scale is None):
+        raise DemoFileError(f"{source}: data.attrs['env_args'] does not declare an OSC_POSE controller "
+                            f"({said.source}); the convention of its actions is unknown")
     env = RobosuiteEnv(EnvConfig(task))
     env_args = env.env_args()
     env_args["converted_from"] = {"path": str(source), "env_version": source_args.get("env_version"),
@@ -145,8 +175,13 @@ def to_absolute(source: str | Path, out: str | Path, progress: Progress | None =
                     episode = src.load(name)
                     group = raw["data"][name]  # next_obs as stored: its keys need not be obs's
                     next_obs = {k: v[()] for k, v in group["next_obs"].items()} if "next_obs" in group else None
-                    pos, rot = _site_path(env, episode.states, name, source)
-                    actions = delta_to_absolute(episode.actions, pos, rot, said.scale, env.base_rotation())
+                    pos, rot, ours = _site_path(env, episode.states, name, source)
+                    actions = episode.actions if said.kind == ABSOLUTE else \
+                        delta_to_absolute(episode.actions, pos, rot, said.scale, env.base_rotation())
+                    obs, changed = episode.obs, {}
+                    if old is not None:  # robosuite <= 1.4's observations: ours from the states
+                        obs, next_obs, changed = _rederived(episode.obs, next_obs, ours,
+                                                            _last_next_obs(env, episode.states[-1], actions[-1]))
                     got_pos, got_rot, success = _replay(env, episode, actions)
                     err_mm = 1000 * np.linalg.norm(got_pos - pos[1:], axis=1)
                     err_deg = _rotation_deg(got_rot, rot[1:])
@@ -154,8 +189,10 @@ def to_absolute(source: str | Path, out: str | Path, progress: Progress | None =
                         {"position_mm_median": float(np.median(err_mm)) if err_mm.size else 0.0,
                          "position_mm_max": float(err_mm.max()) if err_mm.size else 0.0,
                          "rotation_deg_max": float(err_deg.max()) if err_deg.size else 0.0,
-                         "replay_success": bool(success)})}
-                    writer.append(Episode(episode.obs, actions, episode.states, episode.rewards, episode.dones,
+                         "replay_success": bool(success), "obs_max_change": changed})}
+                    for key, value in changed.items():
+                        summary.obs_change[key] = max(summary.obs_change.get(key, 0.0), value)
+                    writer.append(Episode(obs, actions, episode.states, episode.rewards, episode.dones,
                                           next_obs=next_obs, attrs=attrs), name=name)
                     summary.converted += 1
                     summary.position_mm.append(err_mm)
