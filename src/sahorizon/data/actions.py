@@ -247,8 +247,8 @@ def require_absolute(path: str | Path) -> None:
         if said.kind == DELTA:
             raise DemoFileError(f"{path}: holds delta OSC actions ({said.source}); sahorizon's policies execute "
                                 f"absolute poses: convert it first with `{FIX.format(path=path)}`") from None
-        return
-    if found.kind == DELTA:
+        found = None
+    if found is not None and found.kind == DELTA:
         note = "" if found.declared.kind == DELTA else f" although env_args says {found.declared.kind}"
         raise DemoFileError(f"{path}: holds delta OSC actions{note}: {found.describe()}; sahorizon's policies execute "
                             f"absolute poses: convert it first with `{FIX.format(path=path)}`")
