@@ -78,7 +78,7 @@ def from_lerobot(
     valid_fraction: Annotated[float, typer.Option(help="Share of demos in mask/valid.")] = 0.1,
 ) -> None:
     """Convert a LeRobot dataset with a 7-D absolute OSC pose action space at 20 Hz into our HDF5 layout,
-    or say in one line why its action space cannot be executed in our tasks (needs `sahorizon[lerobot]`)."""
+    or say in one line why its action space cannot be executed in our tasks (needs pyarrow: the lerobot extra)."""
     from sahorizon.data.hdf5 import DemoFileError
     from sahorizon.envs.lerobot import from_lerobot as convert
     from sahorizon.envs.lerobot import parse_mapping, resolve
