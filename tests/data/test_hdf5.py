@@ -331,6 +331,9 @@ def test_filter_keys_select_within_the_split(robomimic_lift):
         assert f.select("valid", "worse") == []
         assert f.select("train", "20_percent_train") == ["demo_1"]
         assert f.select("valid", "20_percent_train") == ["demo_4"]
+        assert f.filtered("better") == ["demo_0", "demo_1", "demo_4"]
+        assert f.filtered("20_percent_train") == ["demo_1", "demo_4"]
+        assert f.filtered(None) == f.demo_names
         with pytest.raises(KeyError, match="no mask 'okay'.*better"):
             f.select("train", "okay")
 

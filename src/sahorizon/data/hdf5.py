@@ -448,11 +448,29 @@ class DemoFile:
         """
         if filter_key is None:
             return self.split(split)
-        base = filter_key.removesuffix("_train")
-        if base != filter_key and f"{base}_{split}" in self._masks:
-            return self.split(f"{base}_{split}")
+        sibling = self._sibling(filter_key, split)
+        if sibling is not None:
+            return self.split(sibling)
         keep = set(self.split(filter_key))
         return [n for n in self.split(split) if n in keep]
+
+    def filtered(self, filter_key: str | None) -> list[str]:
+        """Every demo (``filter_key`` None), or those :meth:`select` can give for ``filter_key``: its
+        mask's, with a ``K_train`` key's ``K_valid`` sibling. A one-line error (a
+        :class:`DemoFileError`) naming the masks there are when ``mask/<filter_key>`` is missing."""
+        if filter_key is None:
+            return self.demo_names
+        if filter_key not in self._masks:
+            raise DemoFileError(f"{self._path}: no mask/{filter_key} for --filter-key (masks: "
+                                f"{', '.join(self.mask_names) or 'none'})")
+        sibling = self._sibling(filter_key, "valid")
+        keep = set(self.split(filter_key)) | set(self.split(sibling) if sibling else ())
+        return [n for n in self._demo_names if n in keep]
+
+    def _sibling(self, filter_key: str, split: str) -> str | None:
+        """robomimic's pair of a ``K_train`` filter key for ``split``: ``K_<split>`` where the file has it."""
+        base = filter_key.removesuffix("_train")
+        return f"{base}_{split}" if base != filter_key and f"{base}_{split}" in self._masks else None
 
     def obs_shapes(self) -> dict[str, tuple[int, ...]]:
         """Per-frame shape of every obs key in the first demo (all keys, not only ``obs_keys``)."""

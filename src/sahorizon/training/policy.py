@@ -159,6 +159,5 @@ def demo_task(data: str | Path, obs_keys: tuple[str, ...], filter_key: str | Non
         if "train" not in demos.mask_names:
             raise ValueError(f"{data}: no mask/train split to train on (masks: {', '.join(demos.mask_names) or 'none'}; "
                              f"`sahorizon collect` writes mask/train and mask/valid)")
-        if filter_key is not None and filter_key not in demos.mask_names:
-            raise ValueError(f"{data}: no mask/{filter_key} for --filter-key (masks: {', '.join(demos.mask_names)})")
+        demos.filtered(filter_key)  # a one-line error where mask/<filter_key> is missing
     return task

@@ -177,7 +177,7 @@ def load_demos(paths: Sequence[str | Path], keys: Sequence[str],
             if task is not None and f.task != task:
                 raise ValueError(f"{path}: task {f.task!r} differs from {paths[0]}'s {task!r}")
             task = f.task
-            names = filtered_names(f, filter_key) if i == 0 else f.demo_names
+            names = f.filtered(filter_key) if i == 0 else f.demo_names
             held = set(f.select("valid", filter_key)) if i == 0 and "valid" in f.mask_names else set()
             if i == 0 and not held:
                 which = "" if filter_key is None else f" within filter key {filter_key!r}"
@@ -185,18 +185,6 @@ def load_demos(paths: Sequence[str | Path], keys: Sequence[str],
             for name in names:
                 (valid if name in held else train).append(f.load(name))
     return task, train, valid
-
-
-def filtered_names(f: DemoFile, filter_key: str | None) -> list[str]:
-    """Every demo of ``f``, or those of ``mask/<filter_key>`` (a one-line error naming the masks there are)."""
-    if filter_key is None:
-        return f.demo_names
-    if filter_key not in f.mask_names:
-        raise ValueError(f"{f.path}: no mask/{filter_key} for --filter-key (masks: {', '.join(f.mask_names) or 'none'})")
-    base = filter_key.removesuffix("_train")
-    pair = [m for m in (filter_key, f"{base}_valid") if m in f.mask_names] if base != filter_key else [filter_key]
-    keep = {n for m in pair for n in f.split(m)}
-    return [n for n in f.demo_names if n in keep]
 
 
 def _with_floors(cfg: EstimatorConfig, features: FeatureMap) -> EstimatorConfig:
@@ -254,7 +242,7 @@ def _train_crossfit(cfg: ScoreTrainConfig, resume: bool,
     keys = cfg.features.keys
     require_absolute(cfg.data)
     with DemoFile(cfg.data, obs_keys=tuple(keys)) as f:
-        task, names = f.task, filtered_names(f, cfg.filter_key)
+        task, names = f.task, f.filtered(cfg.filter_key)
         main = [f.load(n) for n in names]
     if len(main) < cfg.folds:
         raise ValueError(f"{cfg.data}: {len(main)} demos cannot be split into {cfg.folds} folds")
