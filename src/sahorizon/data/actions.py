@@ -192,7 +192,8 @@ def measured(actions: list[np.ndarray], eef_pos: list[np.ndarray], scale: DeltaS
 class Convention:
     path: Path
     declared: Declared
-    measured: Measured
+    measured: Measured  # unknown over 0 steps where the file has no robot0_eef_pos to check against
+    env_args: dict[str, Any]
 
     @property
     def kind(self) -> str:
@@ -202,20 +203,27 @@ class Convention:
 
     def describe(self) -> str:
         m = self.measured
+        if not m.steps:
+            return f"{self.kind} (env_args: {self.declared.source}; no robot0_eef_pos to check the actions against)"
         return (f"{self.kind} (env_args: {self.declared.source}; actions vs end-effector path over {m.steps} steps: "
                 f"{m.absolute_m * 1000:.1f} mm off as absolute, {m.delta_m * 1000:.1f} mm as delta, {m.outside:.0%} of "
                 f"entries outside the delta input range)")
 
 
 def convention(path: str | Path, demos: int = 20) -> Convention:
-    """Detect the action convention of ``path`` from its env_args and its first ``demos`` demos."""
-    with DemoFile(path, obs_keys=("robot0_eef_pos",)) as f:
-        said = declared(f.env_args)
-        names = f.demo_names[:demos]
-        with h5py.File(f.path, "r") as h5:
-            actions = [h5["data"][n]["actions"][()] for n in names]
-            eef = [h5["data"][n]["obs"]["robot0_eef_pos"][()] for n in names]
-    return Convention(Path(path), said, measured(actions, eef, said.scale))
+    """Detect the action convention of ``path`` from its env_args and its first ``demos`` demos (by
+    their env_args alone where they have no ``robot0_eef_pos``)."""
+    with DemoFile(path, obs_keys=()) as f:
+        env_args, names = f.env_args, f.demo_names[:demos]
+    with h5py.File(path, "r") as h5:
+        groups = [h5["data"][n] for n in names]
+        if all("obs" in g and "robot0_eef_pos" in g["obs"] for g in groups):
+            actions = [g["actions"][()] for g in groups]
+            eef = [g["obs"]["robot0_eef_pos"][()] for g in groups]
+        else:
+            actions, eef = [], []
+    said = declared(env_args)
+    return Convention(Path(path), said, measured(actions, eef, said.scale), env_args)
 
 
 def recorded_before_15(env_args: Mapping[str, Any]) -> str | None:
@@ -239,21 +247,12 @@ def require_absolute(path: str | Path) -> None:
     A file without ``robot0_eef_pos`` cannot be checked against its path and is judged by its
     env_args alone.
     """
-    try:
-        found = convention(path)
-    except DemoFileError:
-        with DemoFile(path, obs_keys=()) as f:
-            said = declared(f.env_args)
-        if said.kind == DELTA:
-            raise DemoFileError(f"{path}: holds delta OSC actions ({said.source}); sahorizon's policies execute "
-                                f"absolute poses: convert it first with `{FIX.format(path=path)}`") from None
-        found = None
-    if found is not None and found.kind == DELTA:
+    found = convention(path)
+    if found.kind == DELTA:
         note = "" if found.declared.kind == DELTA else f" although env_args says {found.declared.kind}"
         raise DemoFileError(f"{path}: holds delta OSC actions{note}: {found.describe()}; sahorizon's policies execute "
                             f"absolute poses: convert it first with `{FIX.format(path=path)}`")
-    with DemoFile(path, obs_keys=()) as f:
-        old = recorded_before_15(f.env_args)
+    old = recorded_before_15(found.env_args)
     if old is not None:
         raise DemoFileError(f"{path}: written by robosuite {old}, whose observations differ from 1.5's (e.g. Lift's "
                             f"gripper_to_cube_pos has the opposite sign); `{FIX.format(path=path)}` re-derives them "
