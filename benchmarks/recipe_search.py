@@ -65,6 +65,7 @@ def main() -> None:
     rows = []
     for name, extra in settings:
         run = args.runs / name
+        code = 0
         if not (run / "final").exists():
             cmd = [sahorizon, "train", "policy", "--data", str(args.data), "--out", str(run), "--seed", str(args.seed),
                    "--steps", str(args.steps), "--eval-every", str(args.eval_every), "--eval-episodes",
@@ -73,14 +74,12 @@ def main() -> None:
             child = subprocess.Popen(cmd)
             # a SIGTERM to this script stops the run as Ctrl-C does (its state saved), then this script
             signal.signal(signal.SIGTERM, lambda signum, frame: child.send_signal(signal.SIGTERM))
-            done = subprocess.CompletedProcess(cmd, child.wait())
-            if done.returncode != 0:
-                rows.append(run_row(name, extra, run))
-                (args.out / "rows.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
-                sys.exit(done.returncode)  # stopped (130) or failed: re-run the command to resume
+            code = child.wait()
         rows.append(run_row(name, extra, run))
-        print(json.dumps(rows[-1]), flush=True)
         (args.out / "rows.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+        if code != 0:
+            sys.exit(code)  # stopped (130) or failed: re-run the command to resume
+        print(json.dumps(rows[-1]), flush=True)
 
 
 if __name__ == "__main__":

@@ -82,7 +82,6 @@ def from_lerobot(
     from sahorizon.data.hdf5 import DemoFileError
     from sahorizon.envs.lerobot import from_lerobot as convert
     from sahorizon.envs.lerobot import parse_mapping, resolve
-
     from sahorizon.tasks import get_task
 
     try:

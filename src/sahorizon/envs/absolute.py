@@ -12,9 +12,9 @@ policies read (``OBS_KEYS``), re-derived from the states in robosuite 1.5's conv
 differs (Lift's ``gripper_to_cube_pos`` is ``eef − cube`` there, ``cube − eef`` in 1.5): each
 key's largest change from the stored values is reported. (Re-derived observations match their
 state exactly; those a step returns lag it by one 2 ms physics substep, up to 0.66 mm for a
-settling cube in our Lift demos, so a 1.5 file keeps the ones it recorded.) A file of absolute actions written by robosuite ≤ 1.4
-(Diffusion Policy's ``*_abs.hdf5``) goes through for the observations alone. An interrupted
-conversion resumes: finished demos are kept.
+settling cube in our Lift demos, so a 1.5 file keeps the ones it recorded.) A file of absolute
+actions written by robosuite ≤ 1.4 (Diffusion Policy's ``*_abs.hdf5``) goes through for the
+observations alone. An interrupted conversion resumes: finished demos are kept.
 
 Verification: each converted demo is executed again, open loop, from its first state with the
 absolute actions under our absolute OSC, and the gripper site's path is compared with the
