@@ -108,3 +108,36 @@ def test_reset_does_not_depend_on_history_or_instance(make_env):
         np.testing.assert_array_equal(fresh.get_state(), used.get_state())
     finally:
         fresh.close()
+
+
+def test_each_camera_is_rendered_once_per_observation_at_its_state() -> None:
+    """The frames are robosuite's render of the state returned (flipped, row 0 the top), made once
+    per camera per step or set_state, not in every refresh of robosuite's observables."""
+    from sahorizon.envs.robosuite_env import RobosuiteEnv
+
+    cams = ("agentview", "robot0_eye_in_hand")
+    env = RobosuiteEnv(EnvConfig("lift", cameras=cams, image_size=32))
+    try:
+        sim = env.raw.sim
+        render, calls = sim.render, []
+
+        def counting(*args, **kwargs):
+            calls.append(kwargs.get("camera_name"))
+            return render(*args, **kwargs)
+
+        sim.render = counting
+        obs = env.reset(seed=3)
+        for action in _hold_actions(obs, 3):
+            obs = env.step(action).obs
+        assert calls == list(cams) * 4  # reset + 3 steps, one render per camera each
+        for cam in cams:
+            again = render(camera_name=cam, width=32, height=32)[::-1]
+            np.testing.assert_array_equal(obs[f"{cam}_image"], again)
+            assert obs[f"{cam}_image"].shape == (32, 32, 3) and obs[f"{cam}_image"].dtype == np.uint8
+        calls.clear()
+        back = env.set_state(env.get_state())
+        assert calls == list(cams)
+        for cam in cams:  # (not the step's frames: those show the kinematics of the last substep)
+            np.testing.assert_array_equal(back[f"{cam}_image"], render(camera_name=cam, width=32, height=32)[::-1])
+    finally:
+        env.close()

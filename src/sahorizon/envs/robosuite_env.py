@@ -99,6 +99,12 @@ class RobosuiteEnv:
         self.spec = config.spec
         self._env_kwargs = self._make_env_kwargs()
         self._env = robosuite.make(self.spec.env_name, **self._env_kwargs)
+        # robosuite renders each camera in every refresh of its observables: in its step (at the
+        # first physics substep, a stale state) and twice more in ``_observe``'s forced refresh,
+        # three renders per camera per step. Its camera observables are switched off and
+        # ``_observe`` renders each camera once, at the state it returns (the same pixels, measured).
+        for cam in self.config.cameras:
+            self._env.modify_observable(f"{cam}_image", "enabled", False)
         self._steps = 0
 
     def _make_env_kwargs(self) -> dict[str, Any]:
@@ -196,9 +202,11 @@ class RobosuiteEnv:
             # Not robomimic keys, but what absolute actions are expressed in.
             "robot0_eef_quat_site": np.asarray(raw["robot0_eef_quat_site"], dtype=np.float64),
         }
+        size = self.config.image_size
         for cam in self.config.cameras:
+            frame = self._env.sim.render(camera_name=cam, width=size, height=size)  # (H, W, 3) uint8
             # MuJoCo renders bottom-up; flip so row 0 is the top of the picture.
-            obs[f"{cam}_image"] = np.ascontiguousarray(raw[f"{cam}_image"][::-1])
+            obs[f"{cam}_image"] = np.ascontiguousarray(frame[::-1])
         return obs
 
     @property
