@@ -1,11 +1,12 @@
-"""Compress the plain row files of finished benchmark folders into gzip segments, so that
+"""Compress the plain row files of finished benchmark folders into xz segments, so that
 ``results/`` stays small in git (the README's rule: under about 20 MB).
 
     .venv/bin/python benchmarks/compact_results.py [results/<name> ...] [--min-mb 0.25] [--drop-info]   # default: every folder
 
 A benchmark's row files (``results.jsonl``, ``calibration_episodes.jsonl``) are rolled into the next
-``<stem>.NNNN.jsonl.gz`` segment (:meth:`RowLog.roll`, atomic), which every reader already reads
-before the plain file, so the rows, their order and every report stay the same. Only folders with a
+``<stem>.NNNN.jsonl.xz`` segment (:meth:`RowLog.roll`, atomic), which every reader already reads
+before the plain file, so the rows, their order and every report stay the same; gzip segments of
+earlier sessions are stored again as xz (same rows, about 40 % of the bytes). Only folders with a
 benchmark ``config.yaml`` are touched (scripts' own rows are left as they are), and a folder whose
 rows another process is writing is skipped, not waited for.
 
@@ -96,6 +97,13 @@ def compact(folder: Path, min_bytes: int = 256_000, info: bool = True) -> list[s
                     segment = log.roll()
                     done.append(f"{log.path.relative_to(ROOT)}: {before / 1e6:.1f} MB -> {segment.name} "
                                 f"{segment.stat().st_size / 1e6:.1f} MB")
+                gz = [seg for seg in log.segments() if seg.name.endswith(".gz")]
+                if gz:
+                    before = sum(seg.stat().st_size for seg in gz)
+                    log.rewrite(lambda r: None)  # stores them as xz
+                    after = sum(seg.with_name(seg.name[: -len(".gz")] + ".xz").stat().st_size for seg in gz)
+                    done.append(f"{folder.relative_to(ROOT)}: {len(gz)} gzip segments of {log.stem} as xz, "
+                                f"{before / 1e6:.1f} -> {after / 1e6:.1f} MB")
             if not info:
                 done += drop_info(folder)
     except RowsBusyError:

@@ -35,8 +35,8 @@ def test_readme_table_is_what_report_prints(folder, text, monkeypatch):
 
 def test_every_results_folder_the_readme_names_exists():
     named = set(re.findall(r"\bresults/([\w.-]+)", README))
-    missing = [n for n in sorted(named) if not list((ROOT / "results" / n).glob("*.jsonl"))
-               and not list((ROOT / "results" / n).glob("*.jsonl.gz"))]  # a benchmark's or a script's rows
+    missing = [n for n in sorted(named)  # a benchmark's or a script's rows, plain or compressed
+               if not any((ROOT / "results" / n).glob(f"*{ext}") for ext in (".jsonl", ".jsonl.gz", ".jsonl.xz"))]
     assert not missing, f"README.md names results folders without rows: {missing}"
 
 

@@ -2,6 +2,7 @@
 
 import gzip
 import json
+import lzma
 
 import pytest
 
@@ -55,16 +56,40 @@ def test_append_after_cut_line_keeps_new_row_whole_and_blank_lines_are_skipped(t
     assert [where.rsplit(":", 1)[1] for where, _ in log.iter()] == ["1", "4"]  # line numbers, for errors
 
 
-def test_a_large_file_rolls_into_gzip_segments_read_in_order(tmp_path):
+def test_a_large_file_rolls_into_xz_segments_read_in_order(tmp_path):
     log = RowLog(tmp_path / "results.jsonl", EpisodeRow, roll_bytes=1500)
     rows = [_row(s, CELL) for s in range(12)]
     for r in rows:
         log.append(r)
     segments = log.segments()
-    assert len(segments) >= 2 and segments[0].name == "results.0001.jsonl.gz"
-    assert gzip.decompress(segments[0].read_bytes()).count(b"\n") >= 1
+    assert len(segments) >= 2 and segments[0].name == "results.0001.jsonl.xz"
+    assert lzma.decompress(segments[0].read_bytes()).count(b"\n") >= 1
     assert log.read() == rows and log.exists()
     assert unique(log.read() + rows[:3]) == rows  # a roll killed midway repeats rows: counted once
+
+
+def _as_gzip(seg):
+    """An earlier session's segment: the same lines in ``<stem>.NNNN.jsonl.gz``."""
+    old = seg.with_name(seg.name[: -len(".xz")] + ".gz")
+    old.write_bytes(gzip.compress(lzma.decompress(seg.read_bytes())))
+    seg.unlink()
+    return old
+
+
+def test_gzip_segments_of_earlier_runs_are_read_in_number_order_and_rewritten_as_xz(tmp_path):
+    log = RowLog(tmp_path / "results.jsonl", EpisodeRow, roll_bytes=1500)
+    rows = [_row(s, CELL) for s in range(12)]
+    for r in rows:
+        log.append(r)
+    first, *rest = log.segments()
+    old = _as_gzip(first)  # 0001 gz, the rest xz
+    assert log.segments() == [old, *rest] and log.read() == rows
+    assert log.rewrite(lambda r: None) == 0  # nothing changed, yet the gz is stored as xz
+    assert log.segments() == [first, *rest] and not old.exists() and log.read() == rows
+    assert len(lzma.decompress(first.read_bytes())) > 0 and not list(tmp_path.glob("*.tmp"))
+    # a rewrite stopped after writing the xz and before removing the gz: the xz one is read, once
+    old.write_bytes(gzip.compress(b"not rows at all\n"))
+    assert log.segments() == [first, *rest] and log.read() == rows
 
 
 def test_rewrite_changes_segments_atomically_and_leaves_the_plain_file(tmp_path):

@@ -29,7 +29,7 @@ reported as such.
 Files in ``out``: ``calibration.jsonl`` (a :class:`~sahorizon.evaluation.results.CalibrationRow`
 per calibration, the latest of a key counting), ``calibration_episodes.jsonl`` (every calibration
 episode, so an interrupted calibration resumes), ``results.jsonl`` (an :class:`~sahorizon.evaluation.results.EpisodeRow` per
-episode, with its cell and full spec; rolled into ``results.NNNN.jsonl.gz`` when large), then
+episode, with its cell and full spec; rolled into ``results.NNNN.jsonl.xz`` when large), then
 ``table.md``, ``table.csv`` and ``plots/``. Both row files are appended as work finishes, so an
 interrupted run resumes where it stopped and never repeats an episode; with ``out:
 results/<name>`` the rows can be committed as they come and the run resumes from them.

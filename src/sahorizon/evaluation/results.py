@@ -13,9 +13,11 @@ Row kinds:
 - :class:`CalibrationRow`: one calibrated cell, a :class:`CalibrationKey` and its :class:`Calibration`.
 
 A :class:`RowLog` is one appendable file of rows, ``<stem>.jsonl``; once it passes ``roll_bytes``
-it is compressed into the next ``<stem>.<n>.jsonl.gz`` segment and a fresh plain file starts, so
+it is compressed into the next ``<stem>.<n>.jsonl.xz`` segment and a fresh plain file starts, so
 a long benchmark can commit its rows as it goes and stay small. Reading yields the segments, then
 the plain file. A line an interrupt cut off is skipped (its work is redone by whoever resumes).
+Segments were gzip (``.jsonl.gz``) until session 24; those are read as before, and a rewrite
+stores them as xz (LZMA, about 40 % of gzip's size on our rows).
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from __future__ import annotations
 import fcntl
 import gzip
 import json
+import lzma
 import os
 import warnings
 from collections.abc import Callable, Iterator, Mapping
@@ -38,6 +41,12 @@ from sahorizon.paths import project_path
 
 SCHEMA_VERSION = 1
 ROLL_BYTES = 4 << 20  # a plain segment above this is compressed (rows with forecasts compress ~5x)
+SEGMENT_SUFFIXES = (".jsonl.gz", ".jsonl.xz")  # read both; xz is written, and wins over a gz of its number
+
+
+def _read_segment(path: Path):
+    """A segment opened as text in its own compression (by its suffix)."""
+    return lzma.open(path, "rt") if path.name.endswith(".xz") else gzip.open(path, "rt")
 
 
 def json_default(x: Any) -> Any:
@@ -234,7 +243,7 @@ class RowsBusyError(RuntimeError):
 
 # ------------------------------------------------------------------ files
 class RowLog:
-    """An appendable JSON-lines file of one row kind, rolled into gzip segments when large."""
+    """An appendable JSON-lines file of one row kind, rolled into compressed segments when large."""
 
     def __init__(self, path: str | Path, kind: type[Row], roll_bytes: int = ROLL_BYTES):
         self.path = Path(path)
@@ -244,8 +253,13 @@ class RowLog:
         self.stem = self.path.name[: -len(".jsonl")]
 
     def segments(self) -> list[Path]:
-        """The compressed segments, oldest first (``<stem>.0001.jsonl.gz``, ...)."""
-        return sorted(self.path.parent.glob(f"{self.stem}.[0-9][0-9][0-9][0-9].jsonl.gz"))
+        """The compressed segments, oldest first (``<stem>.0001.jsonl.xz``, ...); where a rewrite was
+        stopped between writing a segment's xz copy and removing its gz, the xz one."""
+        found: dict[str, Path] = {}
+        for suffix in SEGMENT_SUFFIXES:  # xz last, so it replaces a gz of the same number
+            for seg in self.path.parent.glob(f"{self.stem}.[0-9][0-9][0-9][0-9]{suffix}"):
+                found[seg.name[: -len(suffix)]] = seg
+        return [found[k] for k in sorted(found)]
 
     def exists(self) -> bool:
         return self.path.exists() or bool(self.segments())
@@ -253,7 +267,7 @@ class RowLog:
     def lines(self) -> Iterator[tuple[str, int, str]]:
         """``(file, line number, text)`` of every line, segments first."""
         for seg in self.segments():
-            with gzip.open(seg, "rt") as fh:
+            with _read_segment(seg) as fh:
                 for lineno, line in enumerate(fh, 1):
                     yield seg.name, lineno, line
         if self.path.exists():
@@ -316,9 +330,9 @@ class RowLog:
         """Compress the plain file into the next segment (atomically) and start a fresh one."""
         segments = self.segments()
         number = int(segments[-1].name.split(".")[-3]) + 1 if segments else 1
-        target = self.path.with_name(f"{self.stem}.{number:04d}.jsonl.gz")
+        target = self.path.with_name(f"{self.stem}.{number:04d}{SEGMENT_SUFFIXES[-1]}")
         tmp = target.with_name(target.name + ".tmp")
-        with self.path.open("rb") as src, gzip.open(tmp, "wb", compresslevel=9) as dst:
+        with self.path.open("rb") as src, lzma.open(tmp, "wb", preset=6) as dst:
             dst.write(src.read())
         os.replace(tmp, target)
         self.path.unlink()
@@ -326,13 +340,15 @@ class RowLog:
 
     def rewrite(self, change: Callable[[Row], Row | None]) -> int:
         """Rewrite every compressed segment through ``change`` (each segment atomically; a row it
-        returns None for is kept as it was); how many rows changed. The plain file, which a running
-        benchmark appends to, is left alone: roll it first to include it. Lines cut off by an
+        returns None for is kept as it was); how many rows changed. A gzip segment is stored as xz
+        even where no row changed (its gz removed after the xz is in place). The plain file, which a
+        running benchmark appends to, is left alone: roll it first to include it. Lines cut off by an
         interrupt are dropped, as every reader skips them."""
         changed = 0
         for seg in self.segments():
-            lines, dirty = [], False
-            with gzip.open(seg, "rt") as fh:
+            xz = seg.name.endswith(SEGMENT_SUFFIXES[-1])
+            lines, dirty = [], not xz
+            with _read_segment(seg) as fh:
                 for line in fh:
                     try:
                         row = self.kind.from_dict(json.loads(line))
@@ -345,10 +361,13 @@ class RowLog:
                         line = json.dumps(row.to_dict(), default=json_default) + "\n"
                     lines.append(line)
             if dirty:
-                tmp = seg.with_name(seg.name + ".tmp")
-                with gzip.open(tmp, "wt", compresslevel=9) as dst:
+                target = seg if xz else seg.with_name(seg.name[: -len(".gz")] + ".xz")
+                tmp = target.with_name(target.name + ".tmp")
+                with lzma.open(tmp, "wt", preset=6) as dst:
                     dst.writelines(lines)
-                os.replace(tmp, seg)
+                os.replace(tmp, target)
+                if target != seg:
+                    seg.unlink()
         return changed
 
 
