@@ -9,11 +9,12 @@ seed, with the shared ``--steps``, selection rollouts every ``--eval-every`` ste
 ``--eval-episodes`` selection seeds (200000+, never the test seeds) and ARGS added (an empty ARGS is
 the defaults). Runs go one at a time, one torch thread each. A run stopped by Ctrl-C or SIGTERM
 keeps its state, and re-running the same command resumes it; a finished run is not trained again.
-After each run, ``OUT/rows.jsonl`` gets one row per setting: its arguments, every selection result
-(step, success rate), the best, and the wall time of training and selection rollouts from the
-run's log (its ``steps_per_s`` rows);
-``OUT/config.json`` holds the command's settings. Only selection seeds choose a recipe; test
-success is measured afterwards on the chosen one alone.
+After each run, ``OUT/rows.jsonl`` gets one row per setting: its arguments, the shared settings it
+ran with, every selection result (step, success rate), the best, and the wall time of training and
+selection rollouts from the run's log (its ``steps_per_s`` rows). Rows of settings that this
+command does not name are kept (a later command adds settings beside the earlier ones' rows, even
+when their runs are gone), and ``OUT/config.json`` lists every command's settings. Only selection
+seeds choose a recipe; test success is measured afterwards on the chosen one alone.
 """
 
 from __future__ import annotations
@@ -26,6 +27,9 @@ import signal
 import subprocess
 import sys
 from pathlib import Path
+
+
+SHARED = ("data", "steps", "eval_every", "eval_episodes", "seed")  # what every setting of one command shares
 
 
 def run_row(name: str, extra: list[str], run: Path) -> dict:
@@ -60,8 +64,17 @@ def main() -> None:
         settings.append((name, shlex.split(extra)))
     sahorizon = shutil.which("sahorizon", path=str(Path(sys.executable).parent)) or "sahorizon"
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "config.json").write_text(json.dumps({**{k: str(v) if isinstance(v, Path) else v
-                                                         for k, v in vars(args).items()}}, indent=1) + "\n")
+    command = {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()}
+    config_path, rows_path = args.out / "config.json", args.out / "rows.jsonl"
+    config = json.loads(config_path.read_text()) if config_path.exists() else {"commands": []}
+    if "commands" not in config:  # the one-command form of before
+        config = {"commands": [config]}
+    if command not in config["commands"]:
+        config["commands"].append(command)
+    config_path.write_text(json.dumps(config, indent=1) + "\n")
+    named = {name for name, _ in settings}
+    earlier = [json.loads(line) for line in rows_path.read_text().splitlines()] if rows_path.exists() else []
+    kept = [r for r in earlier if r["setting"] not in named]
     rows = []
     for name, extra in settings:
         run = args.runs / name
@@ -75,8 +88,8 @@ def main() -> None:
             # a SIGTERM to this script stops the run as Ctrl-C does (its state saved), then this script
             signal.signal(signal.SIGTERM, lambda signum, frame: child.send_signal(signal.SIGTERM))
             code = child.wait()
-        rows.append(run_row(name, extra, run))
-        (args.out / "rows.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+        rows.append({**run_row(name, extra, run), **{k: command[k] for k in SHARED}})
+        rows_path.write_text("".join(json.dumps(r) + "\n" for r in kept + rows))
         if code != 0:
             sys.exit(code)  # stopped (130) or failed: re-run the command to resume
         print(json.dumps(rows[-1]), flush=True)
