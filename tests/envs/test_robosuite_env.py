@@ -92,6 +92,11 @@ def test_env_args_are_json_in_robomimic_shape(make_env):
     assert json.loads(json.dumps(args)) == args
     assert args["env_name"] == "NutAssemblySquare" and args["type"] == 1
     assert args["env_kwargs"]["controller_configs"]["body_parts"]["right"]["input_type"] == "absolute"
+    from sahorizon.envs.robosuite_env import task_env_args
+
+    assert task_env_args(EnvConfig("square")) == args  # what writers record without an env of their own
+    delta = task_env_args(EnvConfig("square", actions="delta"))["env_kwargs"]["controller_configs"]
+    assert delta["body_parts"]["right"]["input_type"] == "delta"
 
 
 def test_reset_does_not_depend_on_history_or_instance(make_env):

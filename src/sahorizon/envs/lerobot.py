@@ -34,7 +34,7 @@ import numpy as np
 
 from sahorizon.data.actions import DELTA, measured
 from sahorizon.data.hdf5 import ACTION_DIM, DemoFile, DemoFileError, DemoWriter, Episode
-from sahorizon.envs.robosuite_env import EnvConfig, RobosuiteEnv
+from sahorizon.envs.robosuite_env import EnvConfig, task_env_args
 from sahorizon.tasks import CONTROL_FREQ_HZ, LOW_DIM_KEYS, get_task
 
 EXTRA = "pip install 'sahorizon[lerobot]'"
@@ -176,9 +176,7 @@ def from_lerobot(root: str | Path, out: str | Path, task: str, mapping: Mapping[
                                 f"end-effector path as deltas, {found.absolute_m * 1000:.1f} mm as absolute poses); "
                                 f"from-lerobot takes absolute poses, and a LeRobot dataset has no controller settings "
                                 f"to convert deltas with")
-    env = RobosuiteEnv(EnvConfig(spec.name))
-    env_args = env.env_args()
-    env.close()
+    env_args = task_env_args(EnvConfig(spec.name))
     env_args["converted_from"] = {"lerobot": str(root), "codebase_version": info.get("codebase_version"),
                                   "keys": {k: vars(s) for k, s in wanted.items()}}
     try:

@@ -223,3 +223,13 @@ class RobosuiteEnv:
 
     def close(self) -> None:
         self._env.close()
+
+
+def task_env_args(config: EnvConfig) -> dict[str, Any]:
+    """robomimic's ``env_args`` of the env ``config`` builds (built, read and closed): what a writer
+    of demonstrations records when it needs no env of its own."""
+    env = RobosuiteEnv(config)
+    try:
+        return env.env_args()
+    finally:
+        env.close()

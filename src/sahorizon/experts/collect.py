@@ -15,7 +15,7 @@ from pathlib import Path
 
 from sahorizon.data.hdf5 import DemoWriter
 from sahorizon.data.actions import declared
-from sahorizon.envs.robosuite_env import EnvConfig, RobosuiteEnv
+from sahorizon.envs.robosuite_env import EnvConfig, RobosuiteEnv, task_env_args
 from sahorizon.experts import get_expert
 from sahorizon.experts.rollout import ExpertResult, run_expert
 from sahorizon.outputs import DEMOS, guard_output
@@ -101,9 +101,7 @@ def collect(cfg: CollectConfig, progress: Progress | None = None) -> CollectSumm
     output that holds something other than demonstrations is refused (``outputs.guard_output``).
     """
     guard_output(cfg.out, DEMOS)
-    env = RobosuiteEnv(EnvConfig(cfg.task, actions=cfg.actions))
-    env_args = env.env_args()
-    env.close()
+    env_args = task_env_args(EnvConfig(cfg.task, actions=cfg.actions))
     with DemoWriter(cfg.out, env_args, valid_fraction=cfg.valid_fraction, mask_seed=cfg.seed,
                     keep_split=True) as writer:
         have, want = declared(writer.env_args).kind, declared(env_args).kind
