@@ -116,6 +116,9 @@ LOCAL_RAY_ENV = {
     # Ray runs its workers at nice 15 by default: beside any other busy process they starve (a
     # 24-step episode took minutes here); at 0 they share the CPU as local workers do
     "RAY_worker_niceness": "0",
+    # Ray 2.61 turns token authentication on by default and refuses to start a cluster without a
+    # token; a single-node Ray on loopback that this process starts needs none
+    "RAY_AUTH_MODE": "disabled",
 }
 
 
