@@ -37,7 +37,7 @@ def kind_of(path: str | Path) -> str | None:
         return None
     if path.is_dir():
         return _folder_kind(path)
-    if path.suffix in (".jsonl", ".gz", ".xz") or path.name.endswith((".jsonl.gz", ".jsonl.xz")):
+    if path.suffix in (".jsonl", ".gz", ".xz"):  # plain rows or a compressed segment (*.jsonl.gz, *.jsonl.xz)
         return ROWS
     return _hdf5_kind(path) or f"a file ({path.stat().st_size} bytes)"
 
