@@ -26,6 +26,7 @@ def test_collect_then_inspect(tmp_path):
     shown = runner.invoke(app, ["inspect", str(out)])
     assert shown.exit_code == 0, shown.output
     assert "Lift" in shown.output and "demos: 1" in shown.output
+    assert "action convention: absolute" in shown.output  # what training needs, said before it refuses
 
 
 def test_bad_task_is_a_usage_error(tmp_path):
@@ -45,6 +46,8 @@ def test_inspect_reports_a_bad_file(tmp_path):
 def test_delta_files_are_named_converted_and_then_train(lift_delta_demos, tmp_path):
     said = runner.invoke(app, ["data", "convention", str(lift_delta_demos)])
     assert said.exit_code == 0 and f"{lift_delta_demos}: delta" in said.output, said.output
+    shown = runner.invoke(app, ["inspect", str(lift_delta_demos)])
+    assert shown.exit_code == 0 and "action convention: delta" in shown.output, shown.output
     refused = runner.invoke(app, ["train", "policy", "--data", str(lift_delta_demos), "--out", str(tmp_path / "p")])
     assert refused.exit_code == 2, refused.output
     assert "holds delta OSC actions" in refused.output and "sahorizon data to-absolute" in refused.output

@@ -89,6 +89,7 @@ def inspect(
 ) -> None:
     """Validate a demonstration file as training does and print a summary (demos, lengths, keys,
     action ranges); exits 2 with the first problem (every problem with --all)."""
+    from sahorizon.data.actions import convention
     from sahorizon.data.hdf5 import DemoFileError, problems, stored_image_keys, summarize
     from sahorizon.envs.render import check_frames as rerender
     from sahorizon.tasks import LOW_DIM_KEYS
@@ -106,5 +107,6 @@ def inspect(
             typer.echo(f"({len(found) - 1} more; --all lists them)", err=True)
         raise typer.Exit(2)
     typer.echo(summarize(path))
+    typer.echo(f"  action convention: {convention(path).describe()}")
     if check_frames > 0:
         typer.echo(f"  frames: {check_frames} re-rendered states match their stored frames")

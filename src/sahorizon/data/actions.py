@@ -33,7 +33,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import h5py
 import numpy as np
 
 from sahorizon.data.hdf5 import DemoFile, DemoFileError
@@ -213,10 +212,9 @@ class Convention:
 def convention(path: str | Path, demos: int = 20) -> Convention:
     """Detect the action convention of ``path`` from its env_args and its first ``demos`` demos (by
     their env_args alone where they have no ``robot0_eef_pos``)."""
-    with DemoFile(path, obs_keys=()) as f:
-        env_args, names = f.env_args, f.demo_names[:demos]
-    with h5py.File(path, "r") as h5:
-        groups = [h5["data"][n] for n in names]
+    with DemoFile(path, obs_keys=()) as f:  # validated once, then read through the same handle
+        env_args = f.env_args
+        groups = [f._h5["data"][n] for n in f.demo_names[:demos]]
         if all("obs" in g and "robot0_eef_pos" in g["obs"] for g in groups):
             actions = [g["actions"][()] for g in groups]
             eef = [g["obs"]["robot0_eef_pos"][()] for g in groups]
