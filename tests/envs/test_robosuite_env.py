@@ -146,3 +146,29 @@ def test_each_camera_is_rendered_once_per_observation_at_its_state() -> None:
             np.testing.assert_array_equal(back[f"{cam}_image"], render(camera_name=cam, width=32, height=32)[::-1])
     finally:
         env.close()
+
+
+@pytest.mark.parametrize("task", ["lift", "can"])
+def test_skipping_the_substeps_observable_refreshes_changes_no_observation(make_env, task):
+    """robosuite's own per-substep refresh, put back, gives the same observations and states."""
+    from sahorizon.envs.robosuite_env import RobosuiteEnv
+
+    skipped = make_env(task)
+    full = RobosuiteEnv(EnvConfig(task))
+    try:
+        full.raw._update_observables = type(full.raw)._update_observables.__get__(full.raw)
+        calls = []
+        refresh = full.raw._update_observables
+        full.raw._update_observables = lambda force=False: (calls.append(force), refresh(force=force))[1]
+        a, b = skipped.reset(5), full.reset(5)
+        pairs = [(a, b)]
+        for action in _hold_actions(a, 8, seed=1):
+            pairs.append((skipped.step(action).obs, full.step(action).obs))
+        for a, b in pairs:
+            assert a.keys() == b.keys()
+            for key in a:
+                np.testing.assert_array_equal(a[key], b[key])
+        assert calls.count(False) == 8 * 25  # the refreshes skipped: one per physics substep
+        np.testing.assert_array_equal(skipped.get_state(), full.get_state())
+    finally:
+        full.close()

@@ -13,6 +13,7 @@ from __future__ import annotations
 import copy
 import json
 import logging
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -105,6 +106,11 @@ class RobosuiteEnv:
         # ``_observe`` renders each camera once, at the state it returns (the same pixels, measured).
         for cam in self.config.cameras:
             self._env.modify_observable(f"{cam}_image", "enabled", False)
+        # robosuite also refreshes every observable after each of a step's 25 physics substeps (for
+        # sensor delays, noise and sampling rates, none of which we use), then ``_observe`` refreshes
+        # them all at the state it returns. The substeps' refreshes are skipped: the same observations
+        # (tested), ~3 % of an env step's CPU time (Can: 10.2 against 10.5 ms).
+        self._env._update_observables = _forced_only(self._env._update_observables)
         self._steps = 0
 
     def _make_env_kwargs(self) -> dict[str, Any]:
@@ -223,6 +229,14 @@ class RobosuiteEnv:
 
     def close(self) -> None:
         self._env.close()
+
+
+def _forced_only(update: Callable[..., None]) -> Callable[..., None]:
+    """robosuite's ``_update_observables(force=False)`` that does nothing unless forced."""
+    def forced(force: bool = False) -> None:
+        if force:
+            update(force=True)
+    return forced
 
 
 def task_env_args(config: EnvConfig) -> dict[str, Any]:
