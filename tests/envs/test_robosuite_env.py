@@ -156,10 +156,14 @@ def test_skipping_the_substeps_observable_refreshes_changes_no_observation(make_
     skipped = make_env(task)
     full = RobosuiteEnv(EnvConfig(task))
     try:
-        full.raw._update_observables = type(full.raw)._update_observables.__get__(full.raw)
+        refresh = type(full.raw)._update_observables.__get__(full.raw)  # robosuite's, unwrapped
         calls = []
-        refresh = full.raw._update_observables
-        full.raw._update_observables = lambda force=False: (calls.append(force), refresh(force=force))[1]
+
+        def counted(force=False):
+            calls.append(force)
+            refresh(force=force)
+
+        full.raw._update_observables = counted
         a, b = skipped.reset(5), full.reset(5)
         pairs = [(a, b)]
         for action in _hold_actions(a, 8, seed=1):
