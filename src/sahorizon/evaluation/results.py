@@ -40,7 +40,8 @@ from sahorizon.execution import ChunkRecord
 from sahorizon.paths import project_path
 
 SCHEMA_VERSION = 1
-ROLL_BYTES = 4 << 20  # a plain segment above this is compressed (rows with forecasts compress ~5x)
+ROLL_BYTES = 1 << 20  # a plain segment above this is compressed (rows with forecasts compress ~9x); 1 MiB, so a
+# running benchmark's committed plain files stay small (4 MiB pieces compress 10 % better: 432 against 474 KB)
 SEGMENT_SUFFIXES = (".jsonl.gz", ".jsonl.xz")  # read both; xz is written, and wins over a gz of its number
 
 
