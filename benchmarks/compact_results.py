@@ -99,9 +99,9 @@ def compact(folder: Path, min_bytes: int = 256_000, info: bool = True) -> list[s
                                 f"{segment.stat().st_size / 1e6:.1f} MB")
                 gz = [seg for seg in log.segments() if seg.name.endswith(".gz")]
                 if gz:
-                    before = sum(seg.stat().st_size for seg in gz)
+                    before, kept = sum(seg.stat().st_size for seg in gz), set(log.segments()) - set(gz)
                     log.rewrite(lambda r: None)  # stores them as xz
-                    after = sum(seg.with_name(seg.name[: -len(".gz")] + ".xz").stat().st_size for seg in gz)
+                    after = sum(seg.stat().st_size for seg in log.segments() if seg not in kept)
                     done.append(f"{folder.relative_to(ROOT)}: {len(gz)} gzip segments of {log.stem} as xz, "
                                 f"{before / 1e6:.1f} -> {after / 1e6:.1f} MB")
             if not info:
