@@ -214,7 +214,7 @@ def convention(path: str | Path, demos: int = 20) -> Convention:
     their env_args alone where they have no ``robot0_eef_pos``)."""
     with DemoFile(path, obs_keys=()) as f:  # validated once, then read through the same handle
         env_args = f.env_args
-        groups = [f._h5["data"][n] for n in f.demo_names[:demos]]
+        groups = [f._h5["data"][n] for n in f.demo_names[:demos]]  # noqa: SLF001
         if all("obs" in g and "robot0_eef_pos" in g["obs"] for g in groups):
             actions = [g["actions"][()] for g in groups]
             eef = [g["obs"]["robot0_eef_pos"][()] for g in groups]
