@@ -17,12 +17,13 @@ full rows stay in git history (the commit before the one that dropped them):
 - a calibration episode's, once its calibration is finished (only an unfinished calibration's next
   try is proposed from the forecasts its tries logged; one without them bisects plainly) and its
   cell is not due to be recalibrated on widened seeds (``off_target_keys``: that calibration starts
-  again from the same episodes); such an episode also loses its chunks' wall times (``None``),
-  which no report reads (a calibration pools its chunks' T_a; the tables time test episodes);
+  again from the same episodes); such an episode also loses its chunks' wall times and their gaps
+  to the previous plan (``jump``, ``gripper_flip``: ``None``), which no report reads of a
+  calibration (it pools its chunks' T_a; the tables time test episodes and measure their gaps);
 - a test episode's, except the one episode per task and disturbance whose SA forecast
   ``plots/sa_episode_*.png`` draws (the SA cell's lowest seed).
 
-Every success, T_a, sampling count and jump stays, and every test episode's timing, so every table and
+Every success, T_a and sampling count stays, and every test episode's timing and gaps, so every table and
 figure reads the same.
 """
 
@@ -41,10 +42,11 @@ from sahorizon.rules import rule_from_dict
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _bare(row: EpisodeRow, timings: bool = False) -> EpisodeRow | None:
-    """The row without its chunks' ``info`` (and with ``timings``, their wall times); None: nothing
-    to drop."""
-    drop = {"info": {}, **({"sample_seconds": None, "rule_seconds": None} if timings else {})}
+def _bare(row: EpisodeRow, calibration: bool = False) -> EpisodeRow | None:
+    """The row without its chunks' ``info`` (and for a finished ``calibration``'s episode, their wall
+    times and gaps to the previous plan too); None: nothing to drop."""
+    extra = {"sample_seconds": None, "rule_seconds": None, "jump": None, "gripper_flip": None}
+    drop = {"info": {}, **(extra if calibration else {})}
     if not any(getattr(c, k) != v for c in row.chunks for k, v in drop.items()):
         return None
     return replace(row, chunks=[replace(c, **drop) for c in row.chunks])
@@ -64,8 +66,8 @@ def drop_info(folder: Path) -> list[str]:
     widening = off_target_keys(BenchmarkConfig.from_yaml(folder / "config.yaml"))  # due or under way
     finished = {_calibrating(r.spec) for r in calibration_log(folder).read() if r.spec and r.key.key() not in widening}
     tries = episode_log(folder, CALIBRATION_EPISODES)
-    dropped = tries.rewrite(lambda r: _bare(r, timings=True) if _calibrating(r.spec) in finished else None)
-    done = [f"{folder.relative_to(ROOT)}: info and timings dropped from {dropped} episodes of finished calibrations"]
+    dropped = tries.rewrite(lambda r: _bare(r, calibration=True) if _calibrating(r.spec) in finished else None)
+    done = [f"{folder.relative_to(ROOT)}: info, timings and gaps dropped from {dropped} episodes of finished calibrations"]
     tests = episode_log(folder)
     first_sa: dict[tuple[str, str], int] = {}
     for r in tests.read():
