@@ -40,13 +40,14 @@ from sahorizon.evaluation.results import EpisodeRow, RowsBusyError, calibration_
 from sahorizon.rules import rule_from_dict
 
 ROOT = Path(__file__).resolve().parents[1]
+# what a finished calibration's episode loses beyond its info: wall times and gaps to the previous plan
+CALIBRATION_ONLY = {"sample_seconds": None, "rule_seconds": None, "jump": None, "gripper_flip": None}
 
 
 def _bare(row: EpisodeRow, calibration: bool = False) -> EpisodeRow | None:
     """The row without its chunks' ``info`` (and for a finished ``calibration``'s episode, their wall
     times and gaps to the previous plan too); None: nothing to drop."""
-    extra = {"sample_seconds": None, "rule_seconds": None, "jump": None, "gripper_flip": None}
-    drop = {"info": {}, **(extra if calibration else {})}
+    drop = {"info": {}, **(CALIBRATION_ONLY if calibration else {})}
     if not any(getattr(c, k) != v for c in row.chunks for k, v in drop.items()):
         return None
     return replace(row, chunks=[replace(c, **drop) for c in row.chunks])
