@@ -48,20 +48,33 @@ SURE = 0.9  # a gripper command at least this far from 0 is a decided one
 
 
 class Recorder:
-    """The env, with every observation and executed action kept (``rollout`` sees the same env)."""
+    """The env, with every observation and executed action kept (``rollout`` sees the same env).
 
-    def __init__(self, env):
-        self.env, self.obs, self.actions = env, [], []
+    ``deadband`` > 0 holds the gripper command until the policy's crosses ±deadband (hysteresis:
+    +1 from a command >= deadband until one <= -deadband, the gripper open at reset), so a smeared
+    switch closes at its decided end rather than at its sign change; robosuite's Panda gripper moves
+    by the command's sign alone, so deadband 0 executes the policy's actions unchanged."""
+
+    def __init__(self, env, deadband: float = 0.0):
+        self.env, self.obs, self.actions, self.deadband = env, [], [], deadband
         self.max_steps = env.max_steps
+        self.held = -1.0
 
     def reset(self, seed: int):
         obs = self.env.reset(seed)
-        self.obs, self.actions = [obs], []
+        self.obs, self.actions, self.held = [obs], [], -1.0
         return obs
 
     def step(self, action):
+        action = np.array(action, np.float64)  # (7,)
+        if self.deadband > 0:
+            if action[-1] >= self.deadband:
+                self.held = 1.0
+            elif action[-1] <= -self.deadband:
+                self.held = -1.0
+            action[-1] = self.held
         result = self.env.step(action)
-        self.actions.append(np.asarray(action, np.float64))
+        self.actions.append(action)
         self.obs.append(result.obs)
         return result
 
@@ -149,10 +162,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", default="100000-100099", help="Env seeds FIRST-LAST (default: the test seeds 100000-100099).")
     ap.add_argument("--policy", action="append", required=True, help="NAME=CHECKPOINT[:SAMPLER[:STEPS]] (repeatable).")
     ap.add_argument("--exec-horizon", type=int, default=16, help="Fixed T_a (default 16).")
+    ap.add_argument("--deadband", type=float, nargs="+", default=[0.0],
+                    help="Gripper dead-bands to replay each policy with (Recorder; default 0: unchanged).")
     ap.add_argument("--expect", action="append", default=[], help="NAME=ROWS: the replay must reproduce these rows' outcomes.")
     ap.add_argument("--out", type=Path, required=True, help="Folder for rows.jsonl and config.json.")
     ap.add_argument("--overwrite", action="store_true", help="Replace OUT's rows if it has some.")
     args = ap.parse_args(argv)
+    if any(band < 0 or band >= 1 for band in args.deadband):
+        raise SystemExit(f"--deadband {args.deadband}: each must lie in [0, 1)")
     if (args.out / "rows.jsonl").exists() and not args.overwrite:
         raise SystemExit(f"{args.out / 'rows.jsonl'} exists; pass --overwrite to replace it")
 
@@ -168,7 +185,7 @@ def main(argv: list[str] | None = None) -> int:
     seeds = parse_seeds(args.seeds)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "config.json").write_text(json.dumps({k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()}, indent=1))
-    env = Recorder(make_env(args.task))
+    base = make_env(args.task)
     rule = FixedSpec(exec_horizon=args.exec_horizon)
     all_rows, mismatches = [], 0
     with (args.out / "rows.jsonl").open("w") as fh:
@@ -176,21 +193,24 @@ def main(argv: list[str] | None = None) -> int:
             policy = load_policy(ckpt)
             if sampler is not None or steps is not None:
                 policy = SamplerOverride(policy, sampler, steps)
-            rows = []
-            progress = ProgressBars()
-            for i, seed in enumerate(seeds):
-                result = rollout(env, policy, rule.build(seed), seed)
-                row = {"policy": name, "checkpoint": ckpt, "sampler": sampler, "num_inference_steps": steps, "seed": seed,
-                       **phases(env.obs, env.actions, result.success)}
-                want = expects.get(name, {}).get(seed)
-                if want is not None and want != result.success:
-                    mismatches += 1
-                    row["mismatch"] = True
-                rows.append(row)
-                fh.write(json.dumps(row) + "\n")
-                fh.flush()
-                emit(progress, name, i + 1, len(seeds), f"{sum(r['success'] for r in rows)} succeeded", "episode")
-            all_rows.append((name, rows))
+            for band in args.deadband:
+                env = Recorder(base, band)
+                label = name if band == 0 else f"{name} deadband {band:g}"
+                rows = []
+                progress = ProgressBars()
+                for i, seed in enumerate(seeds):
+                    result = rollout(env, policy, rule.build(seed), seed)
+                    row = {"policy": name, "checkpoint": ckpt, "sampler": sampler, "num_inference_steps": steps,
+                           "seed": seed, "deadband": band, **phases(env.obs, env.actions, result.success)}
+                    want = expects.get(name, {}).get(seed) if band == 0 else None  # rows hold no dead-band
+                    if want is not None and want != result.success:
+                        mismatches += 1
+                        row["mismatch"] = True
+                    rows.append(row)
+                    fh.write(json.dumps(row) + "\n")
+                    fh.flush()
+                    emit(progress, label, i + 1, len(seeds), f"{sum(r['success'] for r in rows)} succeeded", "episode")
+                all_rows.append((label, rows))
     for name, rows in all_rows:
         print("\n".join(summary(name, rows)))
     if mismatches:
