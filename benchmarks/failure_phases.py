@@ -6,7 +6,10 @@ episode into the phase it ended in:
 
 - ``never lifted``: the object never rose 3 cm above its starting height;
 - ``dropped``: it was lifted, then came back below 1 cm above its start away from success;
-- ``carried``: lifted and still above the table at the step limit (never released where it counts).
+- ``carried``: lifted and still above the table at the step limit (never released where it counts);
+- on ToolHang, where the frame is grasped first, the grasp metrics read the frame, and a failure is
+  ``frame not stood`` (never assembled in its mount), ``stood, tool never lifted`` or ``stood, tool
+  lifted`` (lifted 3 cm, never hung).
 
 With it, per episode: the step of the first gripper close, the end effector's horizontal offset
 from the object's centre and its height above it at that close (cm), how many times the gripper
@@ -44,6 +47,13 @@ from sahorizon.progress import ProgressBars, emit
 from sahorizon.rules import FixedSpec
 
 LIFTED, ON_TABLE = 0.03, 0.01  # m above the object's starting height
+# ToolHang's object vector (tasks.TASKS): the base's, the frame's and the tool's poses (14 each: position,
+# quaternion, both relative to the hand), then frame_is_assembled and tool_on_frame. The frame is grasped
+# first, so its position is the one the grasp metrics read there; elsewhere the object's own (its first 3).
+FIRST_GRASPED = {"tool_hang": slice(14, 17)}
+TOOL_HANG_TOOL_Z, TOOL_HANG_ASSEMBLED = 30, -2
+PHASES = ("never lifted", "dropped", "carried")
+TOOL_HANG_PHASES = ("frame not stood", "stood, tool never lifted", "stood, tool lifted")
 SURE = 0.9  # a gripper command at least this far from 0 is a decided one
 
 
@@ -79,9 +89,19 @@ class Recorder:
         return result
 
 
-def phases(obs: list[dict], actions: list[np.ndarray], success: bool) -> dict:
-    """One episode's phase summary from its observations ``T+1 x {key: (D,)}`` and actions ``(T, 7)``."""
-    obj = np.array([o["object"][:3] for o in obs])  # (T+1, 3)
+def tool_hang_stage(obs: list[dict]) -> str:
+    """How far a failed ToolHang episode got: the frame stood in its mount or not, the tool lifted or not."""
+    o = np.array([x["object"] for x in obs])  # (T+1, 44)
+    if not (o[:, TOOL_HANG_ASSEMBLED] > 0.5).any():
+        return TOOL_HANG_PHASES[0]
+    tool_rise = o[:, TOOL_HANG_TOOL_Z] - o[0, TOOL_HANG_TOOL_Z]
+    return TOOL_HANG_PHASES[2] if (tool_rise > LIFTED).any() else TOOL_HANG_PHASES[1]
+
+
+def phases(obs: list[dict], actions: list[np.ndarray], success: bool, task: str = "can") -> dict:
+    """One episode's phase summary from its observations ``T+1 x {key: (D,)}`` and actions ``(T, 7)``;
+    on ToolHang the grasp metrics read the frame, and a failure's phase is :func:`tool_hang_stage`."""
+    obj = np.array([o["object"][FIRST_GRASPED.get(task, slice(0, 3))] for o in obs])  # (T+1, 3)
     eef = np.array([o["robot0_eef_pos"] for o in obs])  # (T+1, 3)
     acts = np.array(actions)  # (T, 7); a rollout takes at least one step
     grip = acts[:, -1]  # (T,) > 0 closed
@@ -103,6 +123,8 @@ def phases(obs: list[dict], actions: list[np.ndarray], success: bool) -> dict:
         row["close_height_cm"] = round(float(offset[2]) * 100, 3)
     if success:
         row["phase"] = "success"
+    elif task == "tool_hang":
+        row["phase"] = tool_hang_stage(obs)
     elif not len(lifted):
         row["phase"] = "never lifted"
     elif np.any(rise[lifted[0]:] < ON_TABLE):
@@ -142,7 +164,8 @@ def expected(path: Path, exec_horizon: int) -> dict[int, bool]:
 def summary(name: str, rows: list[dict]) -> list[str]:
     fails = [r for r in rows if not r["success"]]
     lines = [f"{name}: {len(rows) - len(fails)} / {len(rows)} succeed"]
-    for phase in ("never lifted", "dropped", "carried"):
+    names = TOOL_HANG_PHASES if any(r["phase"] in TOOL_HANG_PHASES for r in fails) else PHASES
+    for phase in names:
         lines.append(f"  {phase:<13}: {sum(r['phase'] == phase for r in fails)}")
     for label, group in (("successes", [r for r in rows if r["success"]]), ("failures", fails)):
         if not group:
@@ -201,7 +224,7 @@ def main(argv: list[str] | None = None) -> int:
                 for i, seed in enumerate(seeds):
                     result = rollout(env, policy, rule.build(seed), seed)
                     row = {"policy": name, "checkpoint": ckpt, "sampler": sampler, "num_inference_steps": steps,
-                           "seed": seed, "deadband": band, **phases(env.obs, env.actions, result.success)}
+                           "seed": seed, "deadband": band, **phases(env.obs, env.actions, result.success, args.task)}
                     want = expects.get(name, {}).get(seed) if band == 0 else None  # rows hold no dead-band
                     if want is not None and want != result.success:
                         mismatches += 1
