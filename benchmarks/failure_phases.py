@@ -202,7 +202,7 @@ def main(argv: list[str] | None = None) -> int:
     expects = {}
     for text in args.expect:
         name, _, path = text.partition("=")
-        if not Path(path).is_file():
+        if not episode_log(Path(path).parent, Path(path).name).exists():  # the plain file or its xz segments
             raise SystemExit(f"--expect {text!r}: no row file {path}")
         expects[name] = expected(Path(path), args.exec_horizon)
     seeds = parse_seeds(args.seeds)
