@@ -161,11 +161,10 @@ def expected(path: Path, exec_horizon: int) -> dict[int, bool]:
     return out
 
 
-def summary(name: str, rows: list[dict]) -> list[str]:
+def summary(name: str, rows: list[dict], task: str) -> list[str]:
     fails = [r for r in rows if not r["success"]]
     lines = [f"{name}: {len(rows) - len(fails)} / {len(rows)} succeed"]
-    names = TOOL_HANG_PHASES if any(r["phase"] in TOOL_HANG_PHASES for r in fails) else PHASES
-    for phase in names:
+    for phase in TOOL_HANG_PHASES if task == "tool_hang" else PHASES:
         lines.append(f"  {phase:<13}: {sum(r['phase'] == phase for r in fails)}")
     for label, group in (("successes", [r for r in rows if r["success"]]), ("failures", fails)):
         if not group:
@@ -235,7 +234,7 @@ def main(argv: list[str] | None = None) -> int:
                     emit(progress, label, i + 1, len(seeds), f"{sum(r['success'] for r in rows)} succeeded", "episode")
                 all_rows.append((label, rows))
     for name, rows in all_rows:
-        print("\n".join(summary(name, rows)))
+        print("\n".join(summary(name, rows, args.task)))
     if mismatches:
         print(f"{mismatches} replayed outcomes differ from the --expect rows", file=sys.stderr)
         return 1

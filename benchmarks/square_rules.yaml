@@ -3,8 +3,7 @@
 # rows on any machine: policy artifacts/square_policy (the 20,000-step half-width run's best, float16),
 # forecaster artifacts/square_forecaster (labels from the dataset's actions); README says how each was made.
 #   .venv/bin/sahorizon benchmark --config benchmarks/square_rules.yaml
-#   .venv/bin/python benchmarks/policy_pairs.py results/square_rules results/square_rules --task square \
-#       --disturbance jumping --rule sa
+#   .venv/bin/sahorizon report results/square_rules   # the table and each rule's paired difference from fixed 32
 # Disturbance strength chosen on calibration seeds 300000-300029 (square_strength.yaml, fixed 32): undisturbed
 # 0.37; moving 5 / 10 cm/s 0.30 / 0.30; jumping 2 / 4 cm 0.37 / 0.23. Jumping 4 cm costs the most (14 points);
 # none reaches the 20-40 points chosen on Lift and Can, because this policy succeeds only about a third of
