@@ -176,3 +176,37 @@ def test_skipping_the_substeps_observable_refreshes_changes_no_observation(make_
         np.testing.assert_array_equal(skipped.get_state(), full.get_state())
     finally:
         full.close()
+
+
+def test_an_interrupt_inside_the_numba_controller_comes_out_as_an_interrupt():
+    """SIGALRMs raising KeyboardInterrupt at random moments of stepping: about one in ten lands in the
+    numba-compiled OSC controller, which turns it into a SystemError without the pass-through."""
+    import signal
+
+    from sahorizon.envs.robosuite_env import RobosuiteEnv
+
+    env = RobosuiteEnv(EnvConfig("lift"))
+    obs = env.reset(0)
+    action = _hold_actions(obs, 1)[0]
+    for _ in range(3):  # numba compiles (or loads its cache) at the first step: not interrupted here
+        env.step(action)
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGALRM, interrupt)
+    rng, kinds = np.random.default_rng(0), []
+    try:
+        for _ in range(150):
+            signal.setitimer(signal.ITIMER_REAL, rng.uniform(0.0005, 0.01))
+            try:
+                while True:
+                    env.step(action)
+            except BaseException as error:  # noqa: BLE001 (the kind is what is tested)
+                signal.setitimer(signal.ITIMER_REAL, 0)
+                kinds.append(type(error).__name__)
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
+        env.close()
+    assert set(kinds) == {"KeyboardInterrupt"}, sorted(set(kinds))

@@ -13,7 +13,8 @@ from __future__ import annotations
 import copy
 import json
 import logging
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
 
@@ -148,7 +149,8 @@ class RobosuiteEnv:
         """Reset to the initial state drawn from ``seed``; same seed, same observation."""
         fresh = np.random.default_rng(seed)
         self._env.rng.bit_generator.state = fresh.bit_generator.state
-        self._env.reset()
+        with interrupts_pass_through():
+            self._env.reset()
         self._steps = 0
         return self._observe()
 
@@ -159,7 +161,8 @@ class RobosuiteEnv:
             raise ValueError(f"action must have shape (7,), got {action.shape}")
         if not np.all(np.isfinite(action)):
             raise ValueError(f"action has non-finite values: {action}")
-        _, reward, _, info = self._env.step(action)
+        with interrupts_pass_through():
+            _, reward, _, info = self._env.step(action)
         self._steps += 1
         success = self.is_success()
         done = success or self._steps >= self.max_steps
@@ -229,6 +232,23 @@ class RobosuiteEnv:
 
     def close(self) -> None:
         self._env.close()
+
+
+@contextmanager
+def interrupts_pass_through() -> Iterator[None]:
+    """A Ctrl-C or SIGTERM that lands while robosuite's numba-compiled controller runs Python code of
+    its own comes out as ``SystemError(... returned a result with an exception set)`` caused by the
+    ``KeyboardInterrupt``; it is raised again as the interrupt it is, so a benchmark or a training
+    run stops as an interrupt does (rows kept, state saved, exit 130) rather than with a traceback."""
+    try:
+        yield
+    except SystemError as error:
+        cause: BaseException | None = error
+        while cause is not None and not isinstance(cause, KeyboardInterrupt):
+            cause = cause.__cause__ or cause.__context__
+        if cause is None:
+            raise
+        raise KeyboardInterrupt from error
 
 
 def _forced_only(update: Callable[..., None]) -> Callable[..., None]:
