@@ -11,7 +11,7 @@ from sahorizon.attention.estimator import choose_sigma
 from sahorizon.training.scores import fit_estimator
 
 SIGMA_A = 0.2  # action noise of the analytic policy a = f(o) + σ_a ε
-FAST = EstimatorConfig(hidden=256, depth=3, steps=2500, batch_size=512, lr=2e-3, threads=1)
+FAST = EstimatorConfig(hidden=128, depth=3, steps=2500, batch_size=512, lr=2e-3, threads=1)
 
 
 def nonlinear(o):
