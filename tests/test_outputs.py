@@ -98,7 +98,7 @@ def test_a_second_eval_into_the_same_rows_is_refused_and_duplicates_count_once(t
 
     checkpoint, _ = tiny_sa_run
     out = tmp_path / "eval.jsonl"
-    cfg = EvalConfig(checkpoint, "lift", 4, episodes=2)
+    cfg = EvalConfig(checkpoint, "lift", 4, episodes=2, max_steps=16)
     with episode_log(tmp_path, "eval.jsonl").exclusive():  # another process is writing these rows
         with pytest.raises(RowsBusyError, match="another sahorizon process"):
             evaluate(cfg, out)
@@ -132,11 +132,11 @@ def test_eval_rows_of_other_weights_are_refused(tiny_sa_run, tmp_path):
     checkpoint = tmp_path / "ckpt"
     shutil.copytree(tiny_sa_run[0], checkpoint)
     out = tmp_path / "eval.jsonl"
-    evaluate(EvalConfig(checkpoint, "lift", 4, episodes=1), out)
+    evaluate(EvalConfig(checkpoint, "lift", 4, episodes=1, max_steps=16), out)
     _retrain(checkpoint)
     with pytest.raises(ValueError, match="other weights in .*retrained"):
-        evaluate(EvalConfig(checkpoint, "lift", 4, episodes=1), out)
-    summary, rows = evaluate(EvalConfig(checkpoint, "lift", 4, episodes=1), out, overwrite=True)
+        evaluate(EvalConfig(checkpoint, "lift", 4, episodes=1, max_steps=16), out)
+    summary, rows = evaluate(EvalConfig(checkpoint, "lift", 4, episodes=1, max_steps=16), out, overwrite=True)
     assert summary.episodes == 1 and len(out.read_text().splitlines()) == 1
 
 

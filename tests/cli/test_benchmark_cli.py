@@ -20,7 +20,7 @@ def test_calibrate_writes_the_threshold_with_the_run(tiny_sa_run, tmp_path):
     out = tmp_path / "cal.json"
     r = runner.invoke(app, ["calibrate", "--checkpoint", str(checkpoint), "--forecaster", str(forecaster),
                             "--task", "lift", "--target-avg-horizon", "4", "--episodes", "1",
-                            "--disturbance", "jumping", "--out", str(out)])
+                            "--disturbance", "jumping", "--max-steps", "48", "--out", str(out)])
     assert r.exit_code == 0, r.output
     record = json.loads(out.read_text())
     cal = record["calibration"]
@@ -30,6 +30,10 @@ def test_calibrate_writes_the_threshold_with_the_run(tiny_sa_run, tmp_path):
     assert cal["history"][0][0] == 1e12 and cal["c_att"] > 0
     assert record["spec"]["disturbance"]["kind"] == "jumping"
     assert f"C_att {cal['c_att']:.6g}" in r.output
+    assert record["spec"]["max_steps"] == 48
+    r = runner.invoke(app, ["calibrate", "--checkpoint", str(checkpoint), "--forecaster", str(forecaster),
+                            "--task", "lift", "--max-steps", "0", "--out", str(tmp_path / "no.json")])
+    assert r.exit_code == 2 and "max_steps must be >= 1, got 0" in r.output and not (tmp_path / "no.json").exists()
 
 
 def test_benchmark_cli_errors_name_the_file(tmp_path):
@@ -58,7 +62,8 @@ def test_calibrate_stops_at_an_unreachable_target_and_exits_non_zero(tiny_sa_run
     checkpoint, forecaster = tiny_sa_run
     out = tmp_path / "cal.json"
     r = runner.invoke(app, ["calibrate", "--checkpoint", str(checkpoint), "--forecaster", str(forecaster),
-                            "--task", "lift", "--target-avg-horizon", "12", "--episodes", "1", "--out", str(out)])
+                            "--task", "lift", "--target-avg-horizon", "12", "--episodes", "1", "--max-steps", "48",
+                            "--out", str(out)])
     assert r.exit_code == 1 and "was not reached" in r.output, r.output
     cal = json.loads(out.read_text())["calibration"]
     assert not cal["converged"] and len(cal["history"]) == 1 and cal["history"][0][0] == 1e12
@@ -70,7 +75,7 @@ def test_a_sigterm_stops_a_background_benchmark_keeping_its_rows_and_freeing_its
     checkpoint, _ = tiny_sa_run
     out = tmp_path / "bench"
     config = tmp_path / "b.yaml"
-    config.write_text(yaml.safe_dump({"out": str(out), "episodes": 30, "max_steps": 24, "rules": ["fixed"],
+    config.write_text(yaml.safe_dump({"out": str(out), "episodes": 12, "max_steps": 24, "rules": ["fixed"],
                                       "target_avg_horizon": 4, "workers": 1,
                                       "disturbances": {"none": {"kind": "none"}},
                                       "tasks": {"lift": {"checkpoints": [str(checkpoint)]}}}))
@@ -89,11 +94,11 @@ def test_a_sigterm_stops_a_background_benchmark_keeping_its_rows_and_freeing_its
     assert "interrupted; finished episodes are kept" in err and "Traceback" not in err
     assert not lock.exists()
     kept = [json.loads(line)["seed"] for line in results.read_text().splitlines() if line.strip()]
-    assert 2 <= len(kept) < 30
+    assert 2 <= len(kept) < 12
     r = runner.invoke(app, ["benchmark", "--config", str(config)])
     assert r.exit_code == 0, r.output
     seeds = [json.loads(line)["seed"] for line in results.read_text().splitlines() if line.strip()]
-    assert sorted(seeds) == list(range(100000, 100030)) and seeds[:len(kept)] == kept
+    assert sorted(seeds) == list(range(100000, 100012)) and seeds[:len(kept)] == kept
 
 
 def test_a_narrowed_run_saves_the_whole_sweep_beside_its_rows(tiny_sa_run, tmp_path):

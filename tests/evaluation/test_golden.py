@@ -48,9 +48,15 @@ def outcomes(out: Path) -> dict:
             "calibrations": sorted(calibrations, key=lambda c: c["disturbance"])}
 
 
+@pytest.fixture(scope="module")
+def golden_run(tmp_path_factory) -> Path:
+    """The golden config run once for this module's tests (each only reads its folder)."""
+    return run_benchmark(golden_config(tmp_path_factory.mktemp("golden") / "bench"))
+
+
 @pytest.mark.slow
-def test_benchmark_outcomes_match_the_golden_run(tmp_path):
-    out = run_benchmark(golden_config(tmp_path / "bench"))
+def test_benchmark_outcomes_match_the_golden_run(golden_run):
+    out = golden_run
     expected = json.loads((FIXTURES / "golden_benchmark.json").read_text())
     got = outcomes(out)
     for e, g in zip(expected["calibrations"], got["calibrations"], strict=True):
@@ -64,7 +70,7 @@ def test_benchmark_outcomes_match_the_golden_run(tmp_path):
 
 
 @pytest.mark.slow
-def test_report_rebuilds_the_table_from_the_rows_alone(tmp_path):
+def test_report_rebuilds_the_table_from_the_rows_alone(golden_run, tmp_path):
     """`sahorizon report` on a copy of the rows (no config, no models) prints the benchmark's table."""
     import shutil
 
@@ -72,7 +78,7 @@ def test_report_rebuilds_the_table_from_the_rows_alone(tmp_path):
 
     from sahorizon.cli.main import app
 
-    out = run_benchmark(golden_config(tmp_path / "bench"))
+    out = golden_run
     rows_only = tmp_path / "results" / "golden"
     rows_only.mkdir(parents=True)
     for name in ("results.jsonl", "calibration.jsonl"):

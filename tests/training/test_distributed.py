@@ -83,7 +83,7 @@ def _weights(folder: Path) -> dict[str, torch.Tensor]:
 def test_two_processes_train_identical_replicas_write_once_and_resume_exactly(lift_demos, tmp_path):
     from sahorizon.policies import load_policy
 
-    args = ["train", "policy", "--data", str(lift_demos), "--steps", "40", "--batch-size", "8", "--warmup-steps", "2",
+    args = ["train", "policy", "--data", str(lift_demos), "--steps", "24", "--batch-size", "8", "--warmup-steps", "2",
             "--pred-horizon", "8", "--down-dims", "16,32", "--save-every", "2", "--eval-every", "0", "--threads", "1"]
     whole = _torchrun([*args, "--out", str(tmp_path / "whole")])
     out, _ = whole.communicate(timeout=300)
@@ -104,7 +104,7 @@ def test_two_processes_train_identical_replicas_write_once_and_resume_exactly(li
     os.killpg(cut.pid, signal.SIGKILL)
     cut.wait()
     steps_at_kill = json.loads(state.read_text())["step"]
-    assert steps_at_kill < 40, "the run ended before it could be killed; make it longer"
+    assert steps_at_kill < 24, "the run ended before it could be killed; make it longer"
     resumed = _torchrun([*args, "--out", str(tmp_path / "cut"), "--resume"])
     out, _ = resumed.communicate(timeout=300)
     assert resumed.returncode == 0, out

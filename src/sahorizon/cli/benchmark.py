@@ -15,6 +15,8 @@ BackendOpt = Annotated[str | None, typer.Option(
     help="Where episodes run: local (worker processes, the default) or ray (`pip install 'sahorizon[ray]'`).")]
 AddressOpt = Annotated[str | None, typer.Option(
     help="With --backend ray: a running cluster, 'auto' or HOST:PORT (default: start a Ray on this machine).")]
+MaxStepsOpt = Annotated[int | None, typer.Option(
+    help="Cut episodes at this many steps (default: the task's limit; for smoke runs).")]
 
 
 def parse_backend(backend: str | None, address: str | None) -> Backend | None:
@@ -48,6 +50,7 @@ def calibrate(
                                           "episode re-run until its own mean T_a is on target; writes those runs).")] = "global",
     workers: Annotated[int, typer.Option(help="Parallel worker processes.")] = 1,
     threads: Annotated[int, typer.Option(help="torch threads per worker.")] = 1,
+    max_steps: MaxStepsOpt = None,
     backend: BackendOpt = None,
     address: AddressOpt = None,
     out: Annotated[Path | None, typer.Option(help="Where to save (default: CHECKPOINT/../calibrations/"
@@ -67,7 +70,8 @@ def calibrate(
         dist = DisturbanceConfig(disturbance, trigger_distance, speed, magnitude, disturbance_seed)
         cfg = CalibrationConfig(target_avg_horizon, tolerance, initial_c_att=initial_c_att, episodes=episodes,
                                 seed_start=seed_start)
-        spec = EpisodeSpec(task, str(checkpoint), SASpec(str(forecaster), 1.0, gamma, t_min), disturbance=dist)
+        spec = EpisodeSpec(task, str(checkpoint), SASpec(str(forecaster), 1.0, gamma, t_min), disturbance=dist,
+                           max_steps=max_steps)
         if protocol not in ("global", "per-episode"):
             raise ValueError(f"--protocol must be 'global' or 'per-episode', got {protocol!r}")
         if protocol == "per-episode" and where is not None and where.kind != "local":

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from sahorizon.cli.benchmark import AddressOpt, BackendOpt, parse_backend
+from sahorizon.cli.benchmark import AddressOpt, BackendOpt, MaxStepsOpt, parse_backend
 from sahorizon.evaluation.backends import LOCAL
 from sahorizon.progress import ProgressBars
 
@@ -31,8 +31,7 @@ def evaluate(
                                                   "<task>_ta<T_a>_<sampler>.jsonl); re-running resumes.")] = None,
     overwrite: Annotated[bool, typer.Option("--overwrite", help="Start OUT over if it holds rows of another "
                                             "evaluation or other weights (refused otherwise).")] = False,
-    max_steps: Annotated[int | None, typer.Option(help="Cut episodes at this many steps (default: the task's limit; "
-                                                       "for smoke runs).")] = None,
+    max_steps: MaxStepsOpt = None,
 ) -> None:
     """Roll a policy out with a fixed horizon (or a served one); one JSON line per episode, then a summary table."""
     from sahorizon.evaluation.evaluate import EvalConfig

@@ -38,6 +38,8 @@ class EpisodeSpec:
     def __post_init__(self) -> None:
         if not isinstance(self.rule, RuleSpec):
             raise TypeError(f"rule must be a RuleSpec (sahorizon.rules), got {type(self.rule).__name__}")
+        if self.max_steps is not None and self.max_steps < 1:
+            raise ValueError(f"max_steps must be >= 1, got {self.max_steps}")
         object.__setattr__(self, "checkpoint", project_path(self.checkpoint))
 
     def with_seed(self, seed: int) -> EpisodeSpec:
