@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from sahorizon.evaluation.backends import LOCAL, Backend
-from sahorizon.evaluation.jobs import EpisodeSpec, run_specs
+from sahorizon.evaluation.jobs import EpisodeSpec, check_max_steps, run_specs
 from sahorizon.evaluation.results import EpisodeRow, episode_log, unique
 from sahorizon.model_dir import model_id
 from sahorizon.outputs import ROWS, guard_output
@@ -50,8 +50,7 @@ class EvalConfig:
         for name in ("exec_horizon", "episodes", "workers", "threads"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
-        if self.max_steps is not None and self.max_steps < 1:
-            raise ValueError(f"max_steps must be >= 1, got {self.max_steps}")
+        check_max_steps(self.max_steps)
         if self.seed_start < 0:
             raise ValueError(f"seed_start must be non-negative, got {self.seed_start}")
 

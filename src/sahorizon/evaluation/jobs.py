@@ -21,6 +21,12 @@ from sahorizon.paths import project_path
 from sahorizon.rules import RuleSpec
 
 
+def check_max_steps(max_steps: int | None) -> None:
+    """An episode cut (None: the task's limit) must leave at least one step."""
+    if max_steps is not None and max_steps < 1:
+        raise ValueError(f"max_steps must be >= 1, got {max_steps}")
+
+
 @dataclass(frozen=True)
 class EpisodeSpec:
     """One episode: the horizon rule is a typed spec from :data:`sahorizon.rules.RULES`."""
@@ -38,8 +44,7 @@ class EpisodeSpec:
     def __post_init__(self) -> None:
         if not isinstance(self.rule, RuleSpec):
             raise TypeError(f"rule must be a RuleSpec (sahorizon.rules), got {type(self.rule).__name__}")
-        if self.max_steps is not None and self.max_steps < 1:
-            raise ValueError(f"max_steps must be >= 1, got {self.max_steps}")
+        check_max_steps(self.max_steps)
         object.__setattr__(self, "checkpoint", project_path(self.checkpoint))
 
     def with_seed(self, seed: int) -> EpisodeSpec:
