@@ -43,6 +43,12 @@ class TaskSpec:
     (relative poses first); robomimic's published datasets (robosuite 1.2/1.3) put each object's
     world pose first, then its pose relative to the end effector, which is what we write.
 
+    ``site_keys`` are extra low-dim keys, each ``(key, site)``: the world position ``(3,)`` of a
+    MuJoCo site, observed and written beside robomimic's keys (not among them: a policy reads one
+    only when ``train policy --obs-key`` names it). Square's is its nut's handle, where the expert
+    grasps; the ``object`` vector gives the nut's centre and orientation, from which a policy must
+    otherwise work the handle out.
+
     ``object_joint`` is the free joint of the object a disturbance moves (None: no disturbance
     is defined). ToolHang's is the tool's: the gripper first comes near it at the tool grasp,
     after the frame stands, where a grasp must be precise (the frame it nears at the start;
@@ -59,6 +65,12 @@ class TaskSpec:
     object_joint: str | None
     expert_truth: bool
     env_kwargs: tuple[tuple[str, object], ...] = ()
+    site_keys: tuple[tuple[str, str], ...] = ()
+
+    @property
+    def extra_keys(self) -> tuple[str, ...]:
+        """The low-dim keys this task writes beside ``LOW_DIM_KEYS`` (``site_keys``' keys)."""
+        return tuple(key for key, _ in self.site_keys)
 
 
 def _pose_obs(obj: str) -> tuple[str, ...]:
@@ -71,7 +83,8 @@ TASKS: dict[str, TaskSpec] = {
     "can": TaskSpec("can", "PickPlaceCan", 400, _pose_obs("Can"), 14,
                     preset=TaskPreset(32, 16, 6000), object_joint="Can_joint0", expert_truth=True),
     "square": TaskSpec("square", "NutAssemblySquare", 400, _pose_obs("SquareNut"), 14,
-                       preset=TaskPreset(64, 32, 10000), object_joint="SquareNut_joint0", expert_truth=False),
+                       preset=TaskPreset(64, 32, 10000), object_joint="SquareNut_joint0", expert_truth=False,
+                       site_keys=(("SquareNut_handle_pos", "SquareNut_handle_site"),)),
     "tool_hang": TaskSpec(
         "tool_hang",
         "ToolHang",

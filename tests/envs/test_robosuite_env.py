@@ -20,6 +20,20 @@ def test_low_dim_observations_have_robomimic_keys_and_widths(make_env, task):
     assert obs["robot0_eef_quat"].shape == (4,) and obs["robot0_gripper_qpos"].shape == (2,)
 
 
+def test_square_observes_its_handle_beside_robomimic_keys(make_env):
+    env = make_env("square")
+    gaps = []
+    for seed in (0, 3):
+        obs = env.reset(seed)
+        handle = obs["SquareNut_handle_pos"]
+        sim = env.raw.sim
+        np.testing.assert_array_equal(handle, sim.data.site_xpos[sim.model.site_name2id("SquareNut_handle_site")])
+        gaps.append(np.linalg.norm(handle - obs["object"][:3]))  # the nut's centre comes first
+    # a fixed point of the nut: the same distance from its centre wherever the nut was placed
+    assert gaps[0] > 0.03 and gaps[0] == pytest.approx(gaps[1], abs=1e-6)
+    assert TASKS["square"].extra_keys == ("SquareNut_handle_pos",) and TASKS["lift"].extra_keys == ()
+
+
 @pytest.mark.parametrize("task", ["lift", "square"])
 def test_same_seed_same_rollout(make_env, task):
     env = make_env(task)

@@ -21,6 +21,8 @@ def test_expert_succeeds_and_records_a_consistent_episode(make_env, task, seeds)
         assert ep.actions.shape == (ep.length, 7) and ep.states.shape[0] == ep.length
         assert ep.dones[-1] == 1 and ep.dones[:-1].sum() == 0
         assert ep.attrs["seed"] == seed
+        for key in env.spec.extra_keys:  # written beside robomimic's keys (Square's handle)
+            assert ep.obs[key].shape == (ep.length, 3)
 
 
 def test_expert_episode_is_reproducible(make_env):

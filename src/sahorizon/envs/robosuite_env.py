@@ -211,6 +211,8 @@ class RobosuiteEnv:
             # Not robomimic keys, but what absolute actions are expressed in.
             "robot0_eef_quat_site": np.asarray(raw["robot0_eef_quat_site"], dtype=np.float64),
         }
+        for key, site in self.spec.site_keys:  # (3,) world position of the site
+            obs[key] = np.array(self._env.sim.data.site_xpos[self._env.sim.model.site_name2id(site)])
         size = self.config.image_size
         for cam in self.config.cameras:
             frame = self._env.sim.render(camera_name=cam, width=size, height=size)  # (H, W, 3) uint8

@@ -32,7 +32,7 @@ def run_expert(env: RobosuiteEnv, expert: Expert, seed: int, extra_steps: int = 
     scale = declared(env.env_args()).scale if env.config.actions == "delta" else None
     rng = np.random.default_rng([seed, 1])  # distinct stream from the env's placement draw
     obs = env.reset(seed)
-    keys = LOW_DIM_KEYS + tuple(f"{c}_image" for c in env.config.cameras)
+    keys = LOW_DIM_KEYS + env.spec.extra_keys + tuple(f"{c}_image" for c in env.config.cameras)
     frames: dict[str, list[np.ndarray]] = {k: [] for k in keys}
     next_frames: dict[str, list[np.ndarray]] = {k: [] for k in keys}
     actions, states, rewards, dones = [], [], [], []
