@@ -23,6 +23,10 @@ full rows stay in git history (the commit before the one that dropped them):
 - a test episode's, except the one episode per task and disturbance whose SA forecast
   ``plots/sa_episode_*.png`` draws (the SA cell's lowest seed).
 
+It also keeps the chunks' wall times of rows written before the executor rounded them to 4 significant
+digits (:func:`sahorizon.execution.timed`) to those digits, as it writes them now: 17-digit times were
+half of a compressed test row's bytes, and no table prints more than 4 digits of a time.
+
 Every success, T_a and sampling count stays, and every test episode's timing and gaps, so every table and
 figure reads the same.
 """
@@ -37,6 +41,7 @@ from typing import Any
 
 from sahorizon.evaluation.benchmark import CALIBRATION_EPISODES, BenchmarkConfig, off_target_keys
 from sahorizon.evaluation.results import EpisodeRow, RowsBusyError, calibration_log, episode_log
+from sahorizon.execution import ChunkRecord, timed
 from sahorizon.rules import rule_from_dict
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -44,13 +49,19 @@ ROOT = Path(__file__).resolve().parents[1]
 CALIBRATION_ONLY = {"sample_seconds": None, "rule_seconds": None, "jump": None, "gripper_flip": None}
 
 
-def _bare(row: EpisodeRow, calibration: bool = False) -> EpisodeRow | None:
-    """The row without its chunks' ``info`` (and for a finished ``calibration``'s episode, their wall
-    times and gaps to the previous plan too); None: nothing to drop."""
-    drop = {"info": {}, **(CALIBRATION_ONLY if calibration else {})}
-    if not any(getattr(c, k) != v for c in row.chunks for k, v in drop.items()):
-        return None
-    return replace(row, chunks=[replace(c, **drop) for c in row.chunks])
+def _rounded(chunk: ChunkRecord) -> ChunkRecord:
+    """The chunk with its wall times to the 4 significant digits the executor keeps."""
+    return replace(chunk, **{k: timed(v) for k in ("sample_seconds", "rule_seconds")
+                             if (v := getattr(chunk, k)) is not None})
+
+
+def _bare(row: EpisodeRow, calibration: bool = False, keep_info: bool = False) -> EpisodeRow | None:
+    """The row without its chunks' ``info`` (unless ``keep_info``; and for a finished ``calibration``'s
+    episode, their wall times and gaps to the previous plan too), its times rounded as the executor
+    rounds them; None: nothing to change."""
+    drop = {} if keep_info else {"info": {}, **(CALIBRATION_ONLY if calibration else {})}
+    chunks = [replace(_rounded(c), **drop) for c in row.chunks]
+    return None if chunks == row.chunks else replace(row, chunks=chunks)
 
 
 def _calibrating(spec: dict[str, Any]) -> str:
@@ -67,8 +78,8 @@ def drop_info(folder: Path) -> list[str]:
     widening = off_target_keys(BenchmarkConfig.from_yaml(folder / "config.yaml"))  # due or under way
     finished = {_calibrating(r.spec) for r in calibration_log(folder).read() if r.spec and r.key.key() not in widening}
     tries = episode_log(folder, CALIBRATION_EPISODES)
-    dropped = tries.rewrite(lambda r: _bare(r, calibration=True) if _calibrating(r.spec) in finished else None)
-    done = [f"{folder.relative_to(ROOT)}: info, timings and gaps dropped from {dropped} episodes of finished calibrations"]
+    dropped = tries.rewrite(lambda r: _bare(r, calibration=True, keep_info=_calibrating(r.spec) not in finished))
+    done = [f"{folder.relative_to(ROOT)}: {dropped} calibration episodes rewritten (finished calibrations' info, timings and gaps dropped, times rounded)"]
     tests = episode_log(folder)
     first_sa: dict[tuple[str, str], int] = {}
     for r in tests.read():
@@ -78,10 +89,10 @@ def drop_info(folder: Path) -> list[str]:
 
     def change(r: EpisodeRow) -> EpisodeRow | None:
         if r.cell is not None and r.cell.rule == "sa" and first_sa.get((r.cell.task, r.cell.disturbance)) == r.seed:
-            return None  # the episode plots/sa_episode_*.png draws
+            return _bare(r, keep_info=True)  # the episode plots/sa_episode_*.png draws
         return _bare(r)
 
-    done.append(f"{folder.relative_to(ROOT)}: info dropped from {tests.rewrite(change)} test episodes")
+    done.append(f"{folder.relative_to(ROOT)}: {tests.rewrite(change)} test episodes rewritten (info dropped, times rounded)")
     return done
 
 

@@ -39,7 +39,7 @@ class ChunkRecord:
     gripper_flip: bool | None = None  # open/closed command differs at the first step
 
 
-def _timed(seconds: float) -> float:
+def timed(seconds: float) -> float:
     """A wall time kept to 4 significant digits: what a timer resolves here, and a row stays small."""
     return float(f"{seconds:.4g}")
 
@@ -94,7 +94,7 @@ class ChunkExecutor:
         self._queue.extend(chunk[:t_a])
         gap = disagreement(self._remainder, chunk)
         self._remainder = chunk[t_a:]
-        self.records.append(ChunkRecord(self.step, t_a, _timed(sampled - start), _timed(decided - sampled),
+        self.records.append(ChunkRecord(self.step, t_a, timed(sampled - start), timed(decided - sampled),
                                         dict(decision.info), gap.get("jump"), gap.get("gripper_flip")))
 
     def _draw(self, history: dict[str, np.ndarray]) -> tuple[np.ndarray, SamplingTrace | None]:
