@@ -1,0 +1,44 @@
+# the config of the last run that wrote these rows, whole where that run was narrowed (paths relative to this folder; `sahorizon benchmark --config` reruns it)
+out: .
+target_avg_horizon: 8
+episodes: 50
+seed_start: 100000
+rules:
+- fixed
+rule_options: {}
+calibration:
+  tolerance: 0.5
+  max_iterations: 16
+  initial_c_att: null
+  episodes: 20
+  seed_start: 300000
+  confirm_episodes: 0
+  off_target_episodes: 0
+protocol: global
+gamma: 0.5
+t_min: 1
+pareto:
+  exec_horizons: []
+  target_avg_horizons: []
+workers: 1
+threads: 1
+backend: local
+max_steps: null
+disturbances:
+  none:
+    kind: none
+    trigger_distance: 0.06
+    speed: 0.05
+    magnitude: 0.06
+    seed: 0
+coherence:
+  inpaint4:
+    mode: inpaint
+    steps: 4
+    samples: 4
+    until: 1.0
+tasks:
+  square:
+    checkpoints:
+    - ../../artifacts/square_policy
+    forecaster: null
