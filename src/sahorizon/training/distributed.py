@@ -29,6 +29,7 @@ The others wait at the next collective while rank 0 evaluates; the group's timeo
 
 from __future__ import annotations
 
+import atexit
 import os
 from dataclasses import dataclass
 from datetime import timedelta
@@ -67,7 +68,15 @@ def ranks() -> Ranks:
         raise RuntimeError(f"WORLD_SIZE={world} without {', '.join(missing)}: launch data-parallel training with "
                            f"torchrun --nproc-per-node N --no-python sahorizon train ...")
     dist.init_process_group("nccl" if _device.type == "cuda" else "gloo", timeout=TIMEOUT)
+    # Leave the group before the interpreter tears down: a process that exits holding it can abort
+    # in gloo's threads ("terminate called without an active exception"), seen once under load.
+    atexit.register(_leave)
     return Ranks(dist.get_rank(), dist.get_world_size())
+
+
+def _leave() -> None:
+    if dist.is_initialized():
+        dist.destroy_process_group()
 
 
 def use_device(name: str) -> torch.device:
