@@ -1,7 +1,7 @@
 """Compress the plain row files of finished benchmark folders into xz segments, so that
 ``results/`` stays small in git (the README's rule: under about 20 MB).
 
-    .venv/bin/python benchmarks/compact_results.py [results/<name> ...] [--min-mb 0.25] [--drop-info]   # default: every folder
+    .venv/bin/python benchmarks/compact_results.py [results/<name> ...] [--min-mb 0.25] [--drop-info [--unfinished]]   # default: every folder
 
 A benchmark's row files (``results.jsonl``, ``calibration_episodes.jsonl``) are rolled into the next
 ``<stem>.NNNN.jsonl.xz`` segment (:meth:`RowLog.roll`, atomic), which every reader already reads
@@ -20,6 +20,9 @@ full rows stay in git history (the commit before the one that dropped them):
   again from the same episodes); such an episode also loses its chunks' wall times and their gaps
   to the previous plan (``jump``, ``gripper_flip``: ``None``), which no report reads of a
   calibration (it pools its chunks' T_a; the tables time test episodes and measure their gaps);
+- with ``--unfinished`` too, a calibration episode's whose calibration is under way or due to be
+  widened (its forecasts are only what steers its next tries: resumed, it bisects plainly from the
+  start and may run its tries again, so use it where the rows weigh more than those tries' time);
 - a test episode's, except the one episode per task and disturbance whose SA forecast
   ``plots/sa_episode_*.png`` draws (the SA cell's lowest seed).
 
@@ -72,13 +75,14 @@ def _calibrating(spec: dict[str, Any]) -> str:
     return json.dumps({**spec, "rule": rule.to_dict()}, sort_keys=True)
 
 
-def drop_info(folder: Path) -> list[str]:
-    """Empty the chunks' ``info`` no report reads (see the module's docstring); one line per file.
-    Only compressed segments are rewritten: call after rolling."""
+def drop_info(folder: Path, unfinished: bool = False) -> list[str]:
+    """Empty the chunks' ``info`` no report reads (see the module's docstring; ``unfinished``: that of
+    calibrations under way or due too); one line per file. Only compressed segments are rewritten:
+    call after rolling."""
     widening = off_target_keys(BenchmarkConfig.from_yaml(folder / "config.yaml"))  # due or under way
     finished = {_calibrating(r.spec) for r in calibration_log(folder).read() if r.spec and r.key.key() not in widening}
     tries = episode_log(folder, CALIBRATION_EPISODES)
-    dropped = tries.rewrite(lambda r: _bare(r, calibration=True, keep_info=_calibrating(r.spec) not in finished))
+    dropped = tries.rewrite(lambda r: _bare(r, calibration=True, keep_info=not unfinished and _calibrating(r.spec) not in finished))
     done = [f"{folder.relative_to(ROOT)}: {dropped} calibration episodes rewritten (finished calibrations' info, timings and gaps dropped, times rounded)"]
     tests = episode_log(folder)
     first_sa: dict[tuple[str, str], int] = {}
@@ -96,7 +100,7 @@ def drop_info(folder: Path) -> list[str]:
     return done
 
 
-def compact(folder: Path, min_bytes: int = 256_000, info: bool = True) -> list[str]:
+def compact(folder: Path, min_bytes: int = 256_000, info: bool = True, unfinished: bool = False) -> list[str]:
     """Roll each plain row file of ``folder`` of at least ``min_bytes`` (and, without ``info``, drop
     the info no report reads); what was done, one line per file."""
     if not (folder / "config.yaml").is_file():
@@ -119,7 +123,7 @@ def compact(folder: Path, min_bytes: int = 256_000, info: bool = True) -> list[s
                     done.append(f"{folder.relative_to(ROOT)}: {len(gz)} gzip segments of {log.stem} as xz, "
                                 f"{before / 1e6:.1f} -> {after / 1e6:.1f} MB")
             if not info:
-                done += drop_info(folder)
+                done += drop_info(folder, unfinished)
     except RowsBusyError:
         done.append(f"{folder.relative_to(ROOT)}: a benchmark is writing these rows, skipped")
     return done
@@ -131,10 +135,15 @@ def main() -> None:
     ap.add_argument("--min-mb", type=float, default=0.25, help="leave smaller plain files as they are (default 0.25)")
     ap.add_argument("--drop-info", action="store_true",
                     help="also empty the per-chunk info no report reads (the full rows stay in git history)")
+    ap.add_argument("--unfinished", action="store_true",
+                    help="with --drop-info, also that of calibrations under way or due (resumed, they bisect plainly "
+                         "and run their tries again)")
     args = ap.parse_args()
+    if args.unfinished and not args.drop_info:
+        ap.error("--unfinished goes with --drop-info")
     folders = args.folders or sorted(p for p in (ROOT / "results").iterdir() if p.is_dir())
     for folder in folders:
-        for line in compact(folder.resolve(), int(args.min_mb * 1e6), not args.drop_info):
+        for line in compact(folder.resolve(), int(args.min_mb * 1e6), not args.drop_info, args.unfinished):
             print(line)
 
 
