@@ -82,8 +82,10 @@ def drop_info(folder: Path, unfinished: bool = False) -> list[str]:
     widening = off_target_keys(BenchmarkConfig.from_yaml(folder / "config.yaml"))  # due or under way
     finished = {_calibrating(r.spec) for r in calibration_log(folder).read() if r.spec and r.key.key() not in widening}
     tries = episode_log(folder, CALIBRATION_EPISODES)
-    dropped = tries.rewrite(lambda r: _bare(r, calibration=True, keep_info=not unfinished and _calibrating(r.spec) not in finished))
-    done = [f"{folder.relative_to(ROOT)}: {dropped} calibration episodes rewritten (finished calibrations' info, timings and gaps dropped, times rounded)"]
+    dropped = tries.rewrite(lambda r: _bare(r, calibration=True,
+                                            keep_info=not unfinished and _calibrating(r.spec) not in finished))
+    done = [f"{folder.relative_to(ROOT)}: {dropped} calibration episodes rewritten "
+            f"(info, timings and gaps dropped{'' if unfinished else ' where finished'}, times rounded)"]
     tests = episode_log(folder)
     first_sa: dict[tuple[str, str], int] = {}
     for r in tests.read():
@@ -96,7 +98,8 @@ def drop_info(folder: Path, unfinished: bool = False) -> list[str]:
             return _bare(r, keep_info=True)  # the episode plots/sa_episode_*.png draws
         return _bare(r)
 
-    done.append(f"{folder.relative_to(ROOT)}: {tests.rewrite(change)} test episodes rewritten (info dropped, times rounded)")
+    changed = tests.rewrite(change)
+    done.append(f"{folder.relative_to(ROOT)}: {changed} test episodes rewritten (info dropped, times rounded)")
     return done
 
 
