@@ -191,6 +191,11 @@ class RobosuiteEnv:
         data, site = self._env.sim.data, self._env.robots[0].eef_site_id["right"]
         return np.array(data.site_xpos[site]), np.array(data.site_xmat[site]).reshape(3, 3)
 
+    def site_pos(self, name: str) -> np.ndarray:
+        """``(3,)``: the world position of the MuJoCo site ``name`` now."""
+        sim = self._env.sim
+        return np.array(sim.data.site_xpos[sim.model.site_name2id(name)])
+
     def base_rotation(self) -> np.ndarray:
         """``(3, 3)``: the orientation of the robot base, the frame of robosuite 1.5's delta inputs."""
         return np.array(self._env.robots[0].part_controllers["right"].origin_ori)
@@ -211,8 +216,8 @@ class RobosuiteEnv:
             # Not robomimic keys, but what absolute actions are expressed in.
             "robot0_eef_quat_site": np.asarray(raw["robot0_eef_quat_site"], dtype=np.float64),
         }
-        for key, site in self.spec.site_keys:  # (3,) world position of the site
-            obs[key] = np.array(self._env.sim.data.site_xpos[self._env.sim.model.site_name2id(site)])
+        for key, site in self.spec.site_keys:
+            obs[key] = self.site_pos(site)
         size = self.config.image_size
         for cam in self.config.cameras:
             frame = self._env.sim.render(camera_name=cam, width=size, height=size)  # (H, W, 3) uint8

@@ -13,11 +13,6 @@ from sahorizon.experts.base import (GRIPPER_CLOSED, GRIPPER_OPEN, Expert, Pose, 
                                     wrap_yaw)
 
 
-def _site_pos(env: RobosuiteEnv, site: str) -> np.ndarray:
-    sim = env.raw.sim
-    return np.array(sim.data.site_xpos[sim.model.site_name2id(site)])
-
-
 class SquareExpert(Expert):
     task = "square"
     approach_height = 0.08
@@ -28,7 +23,7 @@ class SquareExpert(Expert):
 
     def _grasp(self, env: RobosuiteEnv, rng: np.random.Generator) -> Iterator[list[np.ndarray]]:
         n = self.noise
-        handle = _site_pos(env, "SquareNut_handle_site")
+        handle = env.site_pos("SquareNut_handle_site")
         # Fingers close along the gripper's x-axis: put it across the handle (the nut's y-axis).
         _, nut_rot = body_pose(env, "SquareNut_main")
         nut_yaw = nut_rot.as_euler("xyz")[2]
@@ -37,7 +32,7 @@ class SquareExpert(Expert):
         yield self.move(Pose(handle + [0, 0, self.approach_height + rng.uniform(-0.02, 0.03)],
                              top_down(yaw)), GRIPPER_OPEN, "transit")
         # Re-read the handle: the nut may have settled while the arm approached.
-        handle = _site_pos(env, "SquareNut_handle_site")
+        handle = env.site_pos("SquareNut_handle_site")
         along = np.array([np.cos(nut_yaw), np.sin(nut_yaw), 0.0])
         grasp = handle + along * rng.uniform(-0.006, 0.006) + self.motion.contact_offset()
         yield self.move(Pose(grasp + [0, 0, 0.02], top_down(yaw)), GRIPPER_OPEN, "contact")

@@ -104,11 +104,6 @@ def _frame_rot(z_axis: np.ndarray, x_axis: np.ndarray) -> Rotation:
     return Rotation.from_matrix(np.stack([x, np.cross(z, x), z], axis=1))
 
 
-def _site(env: RobosuiteEnv, name: str) -> np.ndarray:
-    sim = env.raw.sim
-    return np.array(sim.data.site_xpos[sim.model.site_name2id(name)])
-
-
 def _grip_pose(env: RobosuiteEnv) -> tuple[np.ndarray, Rotation]:
     """True pose of the gripper site, the frame the absolute OSC tracks."""
     sim = env.raw.sim
@@ -207,12 +202,12 @@ class ToolHangExpert(Expert):
         pre = np.r_[hole[:2], rim + self.insert_clearance]
         yield self.move(self._frame_goal(pre, goal_rot, rel, tip_local), GRIPPER_CLOSED, "contact")
         yield from self._settle_and_correct(
-            env, rng, lambda: _site(env, "frame_tip_site"), pre, goal_rot,
+            env, rng, lambda: env.site_pos("frame_tip_site"), pre, goal_rot,
             lambda: body_pose(env, "frame_root")[1], GRIPPER_CLOSED)
 
         # Straight down into the mount.
         base_top = self._base_top(env)
-        depth = base_top + self.insert_depth - _site(env, "frame_tip_site")[2]
+        depth = base_top + self.insert_depth - env.site_pos("frame_tip_site")[2]
         down = Pose(self.target.pos + [0.0, 0.0, depth], self.target.rot)
         yield self.move(down, GRIPPER_CLOSED, "contact", speed=rng.uniform(*self.insert_speed))
         yield self.grip(GRIPPER_OPEN, steps=int(rng.integers(8, 12)))
@@ -263,7 +258,7 @@ class ToolHangExpert(Expert):
         pre = ring_at(-self.line_up, self.ring_over)
         yield self.move(self._tool_goal(pre, ring_rot(pitch), rel), GRIPPER_CLOSED, "contact")
         yield from self._settle_and_correct(
-            env, rng, lambda: _site(env, "tool_hole1_center"), pre, ring_rot(pitch),
+            env, rng, lambda: env.site_pos("tool_hole1_center"), pre, ring_rot(pitch),
             lambda: body_pose(env, "tool_root")[1], GRIPPER_CLOSED)
         offset = self.target.pos - self._tool_goal(pre, ring_rot(pitch), rel).pos  # the corrections, kept
 
@@ -304,7 +299,7 @@ class ToolHangExpert(Expert):
     def _frame_grasp_rot(self, env: RobosuiteEnv, yaw: float) -> Rotation:
         """``top_down(yaw)`` turned by ``frame_tilt`` about ``z x d_tip`` (``d_tip``: the rod's tip
         direction on the table), so that the frame stood up puts the hand pointing down and back."""
-        d_tip = _site(env, "frame_tip_site") - _site(env, "frame_intersection_site")
+        d_tip = env.site_pos("frame_tip_site") - env.site_pos("frame_intersection_site")
         d_tip[2] = 0.0
         axis = np.cross(UP, d_tip / np.linalg.norm(d_tip))
         return Rotation.from_rotvec(axis / np.linalg.norm(axis) * self.frame_tilt) * top_down(yaw)
@@ -313,7 +308,7 @@ class ToolHangExpert(Expert):
     def _bar(env: RobosuiteEnv) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The hook bar's end (on its centre line), the unit vector from the end inward, and the unit
         vector up across the bar (the frame's z, orthogonal to the bar)."""
-        hang, inter = _site(env, "frame_hang_site"), _site(env, "frame_intersection_site")
+        hang, inter = env.site_pos("frame_hang_site"), env.site_pos("frame_intersection_site")
         inward = (inter - hang) / np.linalg.norm(inter - hang)
         bar_up = body_pose(env, "frame_root")[1].apply([0.0, 0.0, 1.0])
         bar_up = bar_up - np.dot(bar_up, inward) * inward
@@ -325,7 +320,7 @@ class ToolHangExpert(Expert):
         sim = env.raw.sim
         walls = [np.array(sim.data.geom_xpos[sim.model.geom_name2id(f"stand_wall{i}")]) for i in range(4)]
         center = np.mean(walls, axis=0)
-        center[2] = _site(env, "stand_mount_site")[2]
+        center[2] = env.site_pos("stand_mount_site")[2]
         return center
 
     @staticmethod
@@ -341,7 +336,7 @@ class ToolHangExpert(Expert):
     @staticmethod
     def _frame_tip_local(env: RobosuiteEnv) -> np.ndarray:
         f_pos, f_rot = body_pose(env, "frame_root")
-        return f_rot.inv().apply(_site(env, "frame_tip_site") - f_pos)
+        return f_rot.inv().apply(env.site_pos("frame_tip_site") - f_pos)
 
     @staticmethod
     def _frame_goal(tip: np.ndarray, rot: Rotation, rel, tip_local: np.ndarray) -> Pose:
@@ -360,7 +355,7 @@ class ToolHangExpert(Expert):
     @staticmethod
     def _tool_rel(env: RobosuiteEnv) -> tuple[np.ndarray, Rotation]:
         _, t_rot = body_pose(env, "tool_root")
-        return _in_grip(env, _site(env, "tool_hole1_center"), t_rot)
+        return _in_grip(env, env.site_pos("tool_hole1_center"), t_rot)
 
     @staticmethod
     def _tool_goal(ring: np.ndarray, rot: Rotation, rel) -> Pose:
