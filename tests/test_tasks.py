@@ -29,3 +29,11 @@ def test_one_table_holds_presets_disturbed_objects_and_expert_truth():
 def test_preset_is_validated(bad):
     with pytest.raises(ValueError, match=next(iter(bad))):
         TaskPreset(**{"pred_horizon": 32, "exec_horizon": 16, "steps": 100, **bad})
+
+
+def test_quaternions_are_found_in_the_object_vector_and_quat_keys():
+    dims = {"object": 14, "robot0_eef_pos": 3, "robot0_eef_quat": 4, "robot0_gripper_qpos": 2}
+    assert get_task("square").quaternions(dims) == (("object", 3), ("object", 10), ("robot0_eef_quat", 0))
+    assert get_task("lift").quaternions({**dims, "object": 10}) == (("object", 3), ("robot0_eef_quat", 0))
+    assert get_task("tool_hang").quaternions({"object": 44}) == tuple(("object", s) for s in (3, 10, 17, 24, 31, 38))
+    assert get_task("can").quaternions({"robot0_eef_pos": 3}) == ()

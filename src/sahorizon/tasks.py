@@ -8,6 +8,7 @@ reads the same table instead of keeping its own per-task dictionary.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 from sahorizon.config import did_you_mean
@@ -71,6 +72,25 @@ class TaskSpec:
     def extra_keys(self) -> tuple[str, ...]:
         """The low-dim keys this task writes beside ``LOW_DIM_KEYS`` (``site_keys``' keys)."""
         return tuple(key for key, _ in self.site_keys)
+
+    def quaternions(self, obs_dims: Mapping[str, int]) -> tuple[tuple[str, int], ...]:
+        """``(key, start)`` of each ``(x, y, z, w)`` quaternion among the low-dim keys ``obs_dims``
+        names: inside ``object`` at its ``*_quat`` observables' offsets, and any 4-D key named
+        ``*_quat`` (``robot0_eef_quat``)."""
+        found = []
+        for key, dim in obs_dims.items():
+            if key == "object":
+                start = 0
+                for name in self.object_observables:
+                    width = 4 if name.endswith("_quat") else 3 if name.endswith("_pos") else 1
+                    if width == 4:
+                        found.append((key, start))
+                    start += width
+                if start != self.object_dim:  # the table's own consistency (tested)
+                    raise AssertionError(f"{self.name}: object observables add up to {start}, not {self.object_dim}")
+            elif key.endswith("_quat") and dim == 4:
+                found.append((key, 0))
+        return tuple(found)
 
 
 def _pose_obs(obj: str) -> tuple[str, ...]:

@@ -2,6 +2,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import torch
 from scipy.spatial.transform import Rotation
 
 from sahorizon.data.rotation import (
@@ -112,3 +113,29 @@ def test_shape_errors():
         actions_from_rot6d(np.zeros((4, 7)))
     with pytest.raises(ValueError, match=r"\(\.\.\., 3, 3\)"):
         matrix_to_axis_angle(np.zeros((3, 4)))
+
+
+def test_mean_quaternion_ignores_signs_and_to_hemisphere_removes_flips():
+    from sahorizon.data.rotation import canonical_quats, mean_quaternion, to_hemisphere
+
+    rng = np.random.default_rng(0)
+    # Square's nut-to-hand quaternion at the grasp: x ≈ ±1, the sign picked per frame.
+    q = np.array([1.0, 0.0, 0.0, 0.0]) + 0.05 * rng.normal(size=(200, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    flipped = q * rng.choice([-1.0, 1.0], size=(200, 1))
+    ref = mean_quaternion(flipped)
+    assert np.allclose(ref, mean_quaternion(q), atol=1e-9) and ref[0] > 0.99
+    on = to_hemisphere(flipped, ref)
+    assert np.allclose(on, q)  # every frame back on the +x side
+    assert np.abs(np.diff(on, axis=0)).max() < 0.5 < np.abs(np.diff(flipped, axis=0)).max()
+    # Only the named slice of the named key changes; numpy and torch agree; the input is not changed.
+    obs = np.concatenate([np.ones((200, 3)), flipped, np.full((200, 2), -1.0)], axis=1).astype(np.float32)
+    refs = (("object", 3, tuple(ref)),)
+    out = canonical_quats(obs, "object", refs)
+    assert np.allclose(out[:, 3:7], q, atol=1e-6) and (out[:, :3] == 1).all() and (out[:, 7:] == -1).all()
+    assert np.allclose(obs[:, 3:7], flipped.astype(np.float32)) and out.dtype == np.float32
+    assert canonical_quats(obs, "robot0_eef_quat", refs) is obs
+    as_torch = canonical_quats(torch.from_numpy(obs), "object", refs)
+    assert np.allclose(as_torch.numpy(), out, atol=1e-6)
+    with pytest.raises(ValueError, match="at least one"):
+        mean_quaternion(np.zeros((0, 4)))

@@ -234,3 +234,34 @@ def test_a_bad_prefix_is_refused_with_its_shape(policy):
         policy.predict_chunk(obs, generator=gen(0), prefix=np.zeros((1, 9, 7)))
     with pytest.raises(ValueError, match="prefix must have shape"):
         policy.predict_chunk(obs, generator=gen(0), prefix=np.zeros((2, 3, 7)))
+
+
+def test_canonical_quats_make_the_policy_blind_to_a_quaternions_sign():
+    # object (5-D) holds a quaternion at 1..4; with quat_refs its sign no longer changes the chunk.
+    refs = (("object", 1, (1.0, 0.0, 0.0, 0.0)),)
+    config = tiny_config(quat_refs=refs)
+    assert DiffusionPolicyConfig.from_dict(json.loads(json.dumps(config.to_dict()))) == config
+    assert "quat_refs" not in tiny_config().to_dict()  # configs without it read as before
+    torch.manual_seed(0)
+    with_refs = DiffusionPolicy(config, fit_normalizer()).eval()
+    plain = tiny_diffusion()
+    obs = random_obs(config.spec)
+    obs["object"][..., 1:5] = [0.9, 0.1, 0.0, 0.1]
+    flipped = {k: v.copy() for k, v in obs.items()}
+    flipped["object"][:, 1, 1:5] *= -1  # one frame of the history changes sign
+    a, b = (with_refs.predict_chunk(o, generator=gen(3)) for o in (obs, flipped))
+    assert torch.equal(a, b)
+    assert not torch.equal(plain.predict_chunk(obs, generator=gen(3)), plain.predict_chunk(flipped, generator=gen(3)))
+
+
+@pytest.mark.parametrize(
+    "refs, match",
+    [
+        ((("gripper", 0, (1, 0, 0, 0)),), "not among the observation keys"),
+        ((("object", 2, (1, 0, 0, 0)),), "does not fit in 'object'"),
+        ((("object", 0, (0, 0, 0, 0)),), "unit 4-vector"),
+    ],
+)
+def test_quat_refs_are_checked(refs, match):
+    with pytest.raises(ValueError, match=match):
+        tiny_config(quat_refs=refs)

@@ -80,3 +80,25 @@ def test_filter_key_trains_on_its_demos_and_delta_actions_are_refused(lift_demos
         train_policy(TrainConfig(data=str(path), out=str(tmp_path / "okay"), filter_key="okay", **TINY))
     with pytest.raises(DemoFileError, match=rf"{lift_delta_demos}: holds delta OSC actions.*to-absolute"):
         train_policy(TrainConfig(data=str(lift_delta_demos), out=str(tmp_path / "delta"), **TINY))
+
+
+def test_canonical_quats_store_the_demos_mean_hemisphere(lift_demos, tmp_path):
+    import numpy as np
+
+    from sahorizon.data.dataset import SequenceDataset
+    from sahorizon.data.rotation import to_hemisphere
+
+    out = tmp_path / "q"
+    train_policy(TrainConfig(data=str(lift_demos), out=str(out), canonical_quats=True, **TINY))
+    policy = load_policy(out / "best")
+    refs = policy.config.quat_refs
+    assert [(k, s) for k, s, _ in refs] == [("object", 3), ("robot0_eef_quat", 0)]
+    frames = SequenceDataset(lift_demos, task="lift", obs_horizon=2, pred_horizon=8, split="train").frames()
+    ref = np.array(refs[1][2])
+    on = to_hemisphere(frames["robot0_eef_quat"].astype(np.float64), ref)
+    assert np.isclose(np.linalg.norm(ref), 1.0) and (on @ ref >= 0).all()
+    lo, hi = policy.normalizer.bounds("robot0_eef_quat")  # fitted on the frames as the policy sees them
+    assert np.allclose(lo.numpy(), on.min(axis=0), atol=1e-5) and np.allclose(hi.numpy(), on.max(axis=0), atol=1e-5)
+    with pytest.raises(ValueError, match="--canonical-quats: none of the observation keys robot0_eef_pos"):
+        train_policy(TrainConfig(data=str(lift_demos), out=str(tmp_path / "none"), canonical_quats=True,
+                                 obs_keys=("robot0_eef_pos",), **TINY))

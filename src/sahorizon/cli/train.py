@@ -58,6 +58,10 @@ def policy(
     obs_key: Annotated[list[str] | None, typer.Option(help="Low-dim observation key the policy reads (repeat the "
                                                            "option). Default: object + robot state, or the robot's "
                                                            "state only (eef pos, quat, gripper) with --camera.")] = None,
+    canonical_quats: Annotated[bool, typer.Option("--canonical-quats", help="Put each quaternion the keys hold "
+                                                  "(robomimic's object poses, robot0_eef_quat) on the hemisphere of "
+                                                  "its demos' mean, so its sign does not flip between frames "
+                                                  "(Square's nut-to-hand quaternion does, at the grasp).")] = False,
     vision_width: Annotated[int, typer.Option(help="Image encoder's first-stage channels (ResNet-18: 64; "
                                                    "32 is the half-width one; a multiple of 16).")] = 64,
     crop: Annotated[int | None, typer.Option(help="Random-crop size while training (default: the frames' size "
@@ -83,7 +87,7 @@ def policy(
         cfg = TrainConfig(data=str(data), out=str(out), seed=seed, steps=steps, batch_size=batch_size, lr=lr,
                           warmup_steps=warmup_steps, pred_horizon=pred_horizon, obs_horizon=obs_horizon, down_dims=dims, sampler=sampler,
                           prediction_type=prediction_type, cameras=tuple(camera or ()), vision_width=vision_width,
-                          obs_keys=tuple(obs_key) if obs_key else None,
+                          obs_keys=tuple(obs_key) if obs_key else None, canonical_quats=canonical_quats,
                           crop=crop, filter_key=filter_key, eval_every=eval_every, eval_episodes=eval_episodes, eval_workers=eval_workers,
                           exec_horizon=exec_horizon, keep_best=keep_best, save_every=save_every, threads=threads,
                           device=device)

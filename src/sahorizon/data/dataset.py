@@ -20,7 +20,7 @@ from torch.utils.data import Dataset
 
 from sahorizon.data.hdf5 import DemoFile
 from sahorizon.data.normalizer import MinMaxNormalizer
-from sahorizon.data.rotation import actions_to_rot6d
+from sahorizon.data.rotation import actions_to_rot6d, canonical_quats
 from sahorizon.tasks import LOW_DIM_KEYS
 from sahorizon.timeline import chunk_indices, chunk_indices_at, obs_indices, obs_indices_at
 
@@ -153,9 +153,12 @@ class SequenceDataset(Dataset):
         return out
 
 
-def fit_normalizer(dataset: SequenceDataset, min_range: float = 1e-4) -> MinMaxNormalizer:
-    """Min–max statistics over all frames of the dataset's split (obs keys and ``"action"``).
+def fit_normalizer(dataset: SequenceDataset, min_range: float = 1e-4,
+                   quat_refs: tuple[tuple[str, int, tuple[float, ...]], ...] = ()) -> MinMaxNormalizer:
+    """Min–max statistics over all frames of the dataset's split (obs keys and ``"action"``), with
+    the quaternions ``quat_refs`` names on their hemispheres as the policy will see them.
 
     Fit on frames rather than windows, so padded repeats at episode edges do not weigh in.
     """
-    return MinMaxNormalizer.fit(dataset.frames(), min_range=min_range)
+    frames = {k: canonical_quats(v, k, quat_refs) for k, v in dataset.frames().items()}
+    return MinMaxNormalizer.fit(frames, min_range=min_range)

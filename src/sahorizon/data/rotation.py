@@ -142,6 +142,47 @@ def actions_from_rot6d(actions: np.ndarray) -> np.ndarray:
     return np.concatenate([a[..., :3], aa, a[..., 9:10]], axis=-1)
 
 
+def mean_quaternion(quats: np.ndarray) -> np.ndarray:
+    """``(N, 4)`` unit quaternions (any component order; ``q`` and ``-q`` alike) -> ``(4,)`` their
+    sign-free mean: the principal eigenvector of ``Σ q qᵀ`` (Markley et al. 2007), returned with its
+    largest-magnitude component positive."""
+    q = _as_float(quats, 4, "quats").reshape(-1, 4)
+    if len(q) == 0:
+        raise ValueError("mean_quaternion needs at least one quaternion")
+    _, vectors = np.linalg.eigh(q.T @ q)
+    mean = vectors[:, -1]  # the largest eigenvalue's
+    return mean if mean[np.argmax(np.abs(mean))] > 0 else -mean
+
+
+def to_hemisphere(quats, ref):
+    """``(..., 4)`` quaternions, each negated where its dot product with ``ref`` ``(4,)`` is negative
+    (``q`` and ``-q`` are one rotation), for numpy arrays and torch tensors alike.
+
+    Why: robosuite's quaternion observations pick a sign per frame, so one that sits near ``w = 0``
+    (Square's nut-to-hand quaternion at the grasp, ``x ≈ ±1``) flips between frames while nothing
+    moves. On the hemisphere of a reference (the demonstrations' mean, :func:`mean_quaternion`) it is
+    continuous except 180° away from that reference.
+    """
+    return quats * (1.0 - 2.0 * ((quats @ ref) < 0))[..., None]
+
+
+def canonical_quats(x, key: str, quat_refs: tuple[tuple[str, int, tuple[float, ...]], ...]):
+    """``x`` ``(..., D)``, observation ``key`` (numpy array or torch tensor), with each quaternion that
+    ``quat_refs`` (``(key, start, ref)``) names in it put on its reference's hemisphere
+    (:func:`to_hemisphere`); ``x`` itself when it names none."""
+    for ref_key, start, ref in quat_refs:
+        if ref_key != key:
+            continue
+        if hasattr(x, "new_tensor"):  # torch, without importing it here
+            x = x.clone()
+            r = x.new_tensor(ref)
+        else:
+            x = np.array(x, copy=True)
+            r = np.asarray(ref, dtype=x.dtype)
+        x[..., start:start + 4] = to_hemisphere(x[..., start:start + 4], r)
+    return x
+
+
 def _skew(v: np.ndarray) -> np.ndarray:
     """``(..., 3)`` -> ``(..., 3, 3)`` cross-product matrices ``[v]_×``."""
     x, y, z = v[..., 0], v[..., 1], v[..., 2]

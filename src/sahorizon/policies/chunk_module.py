@@ -3,7 +3,7 @@ observations flattened into the UNet's global condition, actions learned as ``[p
 gripper]`` and turned back into robosuite's 7-D axis-angle actions, and the checks on both.
 
 A subclass sets ``self.config`` (with ``obs_keys``, ``obs_dims``, ``obs_horizon``, ``pred_horizon``,
-``rot6d``, ``action_dim`` and ``spec``), ``self.normalizer`` (:func:`check_normalizer`) and ``self.net``.
+``rot6d``, ``quat_refs``, ``action_dim`` and ``spec``), ``self.normalizer`` (:func:`check_normalizer`) and ``self.net``.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from torch import nn
 
 from sahorizon.config import did_you_mean
 from sahorizon.data.normalizer import MinMaxNormalizer
-from sahorizon.data.rotation import actions_from_rot6d, actions_to_rot6d
+from sahorizon.data.rotation import actions_from_rot6d, actions_to_rot6d, canonical_quats
 from sahorizon.policies.base import ENV_ACTION_DIM, PolicySpec
 
 ACTION_KEY = "action"  # the normaliser field of the actions, as in data/dataset.py
@@ -68,7 +68,7 @@ class ChunkModule(nn.Module):
             if batch is not None and x.shape[0] != batch:
                 raise ValueError(f"observation {key!r} has batch size {x.shape[0]}, others have {batch}")
             batch = x.shape[0]
-            feats.append(self.normalizer.normalize(key, x))
+            feats.append(self.normalizer.normalize(key, canonical_quats(x, key, self.config.quat_refs)))
         vision = getattr(self, "vision", None)
         if vision is not None:
             seen = vision({k: obs[k] for k in self.spec.image_keys}, self.config.obs_horizon, augment=augment,
@@ -131,6 +131,23 @@ def randint(high: int, size: int, generator: torch.Generator | None, device: tor
 def check_choice(name: str, value: str, choices: tuple[str, ...]) -> None:
     if value not in choices:
         raise ValueError(f"{name} must be one of {', '.join(choices)}; got {value!r}{did_you_mean(str(value), choices)}")
+
+
+def check_quat_refs(refs: Any, obs_dims: Mapping[str, int]) -> tuple[tuple[str, int, tuple[float, ...]], ...]:
+    """``quat_refs`` as ``((key, start, (x, y, z, w)), ...)`` after checking each names a 4-wide slice of
+    an observation key and a non-zero reference (a one-line error otherwise)."""
+    out = []
+    for item in refs:
+        key, start, ref = item
+        if key not in obs_dims:
+            raise ValueError(f"quat_refs names key {key!r}, not among the observation keys {sorted(obs_dims)}")
+        if isinstance(start, bool) or not isinstance(start, int) or not 0 <= start <= obs_dims[key] - 4:
+            raise ValueError(f"quat_refs: a quaternion at {start!r} does not fit in {key!r} ({obs_dims[key]} dims)")
+        ref = tuple(float(v) for v in ref)
+        if len(ref) != 4 or not np.isfinite(ref).all() or np.linalg.norm(ref) < 0.5:
+            raise ValueError(f"quat_refs: the reference of {key!r}[{start}:{start + 4}] must be a unit 4-vector, got {ref}")
+        out.append((key, start, ref))
+    return tuple(out)
 
 
 def check_normalizer(config: Any, normalizer: MinMaxNormalizer) -> MinMaxNormalizer:

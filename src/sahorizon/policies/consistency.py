@@ -177,6 +177,10 @@ class ConsistencyPolicyConfig:
         return self.teacher.pred_horizon
 
     @property
+    def quat_refs(self) -> tuple[tuple[str, int, tuple[float, ...]], ...]:
+        return self.teacher.quat_refs
+
+    @property
     def rot6d(self) -> bool:
         return self.teacher.rot6d
 

@@ -33,7 +33,8 @@ from diffusers import DDIMScheduler, DDPMScheduler
 from sahorizon.config import check_fields
 from sahorizon.data.normalizer import MinMaxNormalizer
 from sahorizon.policies.base import ENV_ACTION_DIM, ObsDims, PolicySpec, SamplingTrace, TracedChunk, freeze_obs_dims
-from sahorizon.policies.chunk_module import ACTION_KEY, ChunkModule, check_choice, check_normalizer, randint, randn
+from sahorizon.policies.chunk_module import (ACTION_KEY, ChunkModule, check_choice, check_normalizer, check_quat_refs,
+                                             randint, randn)
 from sahorizon.policies.unet import ConditionalUnet1D, UNetConfig
 from sahorizon.policies.vision import VisionEncoder, VisionEncoderConfig
 
@@ -67,6 +68,9 @@ class DiffusionPolicyConfig:
     num_inference_steps: int = 16
     rot6d: bool = True
     vision: VisionEncoderConfig | None = None  # a vision policy's cameras and encoder (None: low-dim only)
+    # (key, start, (x, y, z, w) reference): a quaternion in an observation key, put on its reference's
+    # hemisphere before normalising (data/rotation.to_hemisphere; `train policy --canonical-quats`)
+    quat_refs: tuple[tuple[str, int, tuple[float, ...]], ...] = ()
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "obs_keys", tuple(self.obs_keys))
@@ -75,6 +79,7 @@ class DiffusionPolicyConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"DiffusionPolicyConfig.{name} must be a positive int, got {value!r}")
+        object.__setattr__(self, "quat_refs", check_quat_refs(self.quat_refs, dict(self.obs_dims)))
         if self.vision is not None and not isinstance(self.vision, VisionEncoderConfig):
             raise TypeError(f"DiffusionPolicyConfig.vision must be a VisionEncoderConfig, got {type(self.vision).__name__}")
         if not isinstance(self.unet, UNetConfig):
@@ -152,6 +157,7 @@ class DiffusionPolicyConfig:
             "num_inference_steps": self.num_inference_steps,
             "rot6d": self.rot6d,
             **({} if self.vision is None else {"vision": self.vision.to_dict()}),  # low-dim configs as before
+            **({} if not self.quat_refs else {"quat_refs": [[k, s, list(r)] for k, s, r in self.quat_refs]}),
         }
 
     @classmethod

@@ -12,6 +12,7 @@ import torch
 from sahorizon.data.actions import require_absolute
 from sahorizon.data.dataset import SequenceDataset, fit_normalizer
 from sahorizon.data.hdf5 import DemoFile
+from sahorizon.data.rotation import mean_quaternion
 from sahorizon.outputs import POLICY_RUN
 from sahorizon.policies import DiffusionPolicy
 from sahorizon.policies.diffusion import PREDICTION_TYPES, DiffusionPolicyConfig
@@ -40,6 +41,7 @@ class TrainConfig:
     sampler: str = "ddim"
     prediction_type: str = "epsilon"  # or "v_prediction" (a consistency student's v teacher) or "sample"
     obs_keys: tuple[str, ...] | None = None  # None: LOW_DIM_KEYS, or PROPRIO_KEYS for a vision policy
+    canonical_quats: bool = False  # put the keys' quaternions on the demos' mean hemisphere (sign flips; README, K)
     cameras: tuple[str, ...] = ()  # a vision policy's cameras (the data's obs/<camera>_image; issue J)
     vision_width: int = 64  # the image encoder's first-stage channels (64: ResNet-18's, 32: half width)
     crop: int | None = None  # random-crop size while training (None: the frames' size - 8, DP's 76 of 84)
@@ -129,11 +131,12 @@ def train_policy(cfg: TrainConfig, resume: bool = False,
     if vision is not None:
         size = dataset.image_shape[0]  # type: ignore[index]
         vision = replace(vision, image_size=size, crop=cfg.crop or size - 8, width=cfg.vision_width)
-    normalizer = fit_normalizer(dataset)
+    quat_refs = demo_quat_refs(dataset, task) if cfg.canonical_quats else ()
+    normalizer = fit_normalizer(dataset, quat_refs=quat_refs)
     policy_cfg = DiffusionPolicyConfig(
         obs_keys=tuple(cfg.obs_keys), obs_dims=dataset.obs_dims, obs_horizon=cfg.obs_horizon,
         pred_horizon=pred_horizon, unet=UNetConfig(down_dims=tuple(cfg.down_dims)), sampler=cfg.sampler,
-        prediction_type=cfg.prediction_type, vision=vision)
+        prediction_type=cfg.prediction_type, vision=vision, quat_refs=quat_refs)
     torch.manual_seed(cfg.seed)  # weight init
     model = DiffusionPolicy(policy_cfg, normalizer).to(device)
     gen = torch.Generator().manual_seed(cfg.seed)
@@ -146,6 +149,18 @@ def train_policy(cfg: TrainConfig, resume: bool = False,
     loop = TrainLoop(loop_config(cfg, total), model, loss, gen, state_dir=out / "state", log=out / "log.jsonl")
     result, best = run_selected(loop, cfg, out, task, cfg.exec_horizon or preset.exec_horizon, resume, progress)
     return TrainResult(out, result.steps, result.final_loss, result.seconds, best)
+
+
+def demo_quat_refs(dataset: SequenceDataset, task: str) -> tuple[tuple[str, int, tuple[float, ...]], ...]:
+    """Each quaternion among the dataset's keys (``TaskSpec.quaternions``) with the mean of its
+    training frames as the reference hemisphere, or a one-line error when the keys hold none."""
+    places = get_task(task).quaternions(dataset.obs_dims)
+    if not places:
+        raise ValueError(f"--canonical-quats: none of the observation keys {', '.join(dataset.obs_keys)} holds a "
+                         f"quaternion ({task}'s are in 'object' and robot0_eef_quat)")
+    frames = dataset.frames()
+    return tuple((key, start, tuple(float(v) for v in mean_quaternion(frames[key][:, start:start + 4])))
+                 for key, start in places)
 
 
 def demo_task(data: str | Path, obs_keys: tuple[str, ...], filter_key: str | None = None) -> str:
