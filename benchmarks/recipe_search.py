@@ -13,7 +13,8 @@ After each run, ``OUT/rows.jsonl`` gets one row per setting: its arguments, the 
 ran with, every selection result (step, success rate), the best, and the wall time of training and
 selection rollouts from the run's log (its ``steps_per_s`` rows). Rows of settings that this
 command does not name are kept (a later command adds settings beside the earlier ones' rows, even
-when their runs are gone), and ``OUT/config.json`` lists every command's settings. Only selection
+when their runs are gone, and rows that another command wrote while this one trained), and
+``OUT/config.json`` lists every command's settings. Only selection
 seeds choose a recipe; test success is measured afterwards on the chosen one alone.
 """
 
@@ -73,8 +74,6 @@ def main() -> None:
         config["commands"].append(command)
     config_path.write_text(json.dumps(config, indent=1) + "\n")
     named = {name for name, _ in settings}
-    earlier = [json.loads(line) for line in rows_path.read_text().splitlines()] if rows_path.exists() else []
-    kept = [r for r in earlier if r["setting"] not in named]
     rows = []
     for name, extra in settings:
         run = args.runs / name
@@ -89,6 +88,9 @@ def main() -> None:
             signal.signal(signal.SIGTERM, lambda signum, frame: child.send_signal(signal.SIGTERM))
             code = child.wait()
         rows.append({**run_row(name, extra, run), **{k: command[k] for k in SHARED}})
+        # read again now: another command may have added its settings' rows while this one trained
+        earlier = [json.loads(line) for line in rows_path.read_text().splitlines()] if rows_path.exists() else []
+        kept = [r for r in earlier if r["setting"] not in named]
         rows_path.write_text("".join(json.dumps(r) + "\n" for r in kept + rows))
         if code != 0:
             sys.exit(code)  # stopped (130) or failed: re-run the command to resume
