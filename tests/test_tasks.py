@@ -1,6 +1,6 @@
 import pytest
 
-from sahorizon.tasks import TASKS, TaskPreset, get_task
+from sahorizon.tasks import TASKS, TaskPreset, get_task, obs_layout, quaternion_starts
 
 
 def test_tasks_cover_the_four_robomimic_tasks_with_their_limits():
@@ -31,9 +31,17 @@ def test_preset_is_validated(bad):
         TaskPreset(**{"pred_horizon": 32, "exec_horizon": 16, "steps": 100, **bad})
 
 
-def test_quaternions_are_found_in_the_object_vector_and_quat_keys():
+def test_obs_layout_reads_the_object_vector_by_the_task_table():
+    assert obs_layout("object", 10, "lift") == [("pos", 3), ("quat", 4), ("pos", 3)]
+    assert obs_layout("object", 14, "can") == [("pos", 3), ("quat", 4), ("pos", 3), ("quat", 4)]
+    assert obs_layout("object", 9, "lift") == [("other", 9)]  # width mismatch: no guessing
+    assert obs_layout("robot0_eef_quat", 4, None) == [("quat", 4)]
+    assert obs_layout("object", 44, "tool_hang")[-2:] == [("other", 1), ("other", 1)]
+
+
+def test_quaternion_starts_in_the_object_vector_and_quat_keys():
     dims = {"object": 14, "robot0_eef_pos": 3, "robot0_eef_quat": 4, "robot0_gripper_qpos": 2}
-    assert get_task("square").quaternions(dims) == (("object", 3), ("object", 10), ("robot0_eef_quat", 0))
-    assert get_task("lift").quaternions({**dims, "object": 10}) == (("object", 3), ("robot0_eef_quat", 0))
-    assert get_task("tool_hang").quaternions({"object": 44}) == tuple(("object", s) for s in (3, 10, 17, 24, 31, 38))
-    assert get_task("can").quaternions({"robot0_eef_pos": 3}) == ()
+    assert quaternion_starts(dims, "square") == (("object", 3), ("object", 10), ("robot0_eef_quat", 0))
+    assert quaternion_starts({**dims, "object": 10}, "lift") == (("object", 3), ("robot0_eef_quat", 0))
+    assert quaternion_starts({"object": 44}, "tool_hang") == tuple(("object", s) for s in (3, 10, 17, 24, 31, 38))
+    assert quaternion_starts({"robot0_eef_pos": 3}, "can") == () == quaternion_starts({"object": 14}, None)

@@ -73,25 +73,6 @@ class TaskSpec:
         """The low-dim keys this task writes beside ``LOW_DIM_KEYS`` (``site_keys``' keys)."""
         return tuple(key for key, _ in self.site_keys)
 
-    def quaternions(self, obs_dims: Mapping[str, int]) -> tuple[tuple[str, int], ...]:
-        """``(key, start)`` of each ``(x, y, z, w)`` quaternion among the low-dim keys ``obs_dims``
-        names: inside ``object`` at its ``*_quat`` observables' offsets, and any 4-D key named
-        ``*_quat`` (``robot0_eef_quat``)."""
-        found = []
-        for key, dim in obs_dims.items():
-            if key == "object":
-                start = 0
-                for name in self.object_observables:
-                    width = 4 if name.endswith("_quat") else 3 if name.endswith("_pos") else 1
-                    if width == 4:
-                        found.append((key, start))
-                    start += width
-                if start != self.object_dim:  # the table's own consistency (tested)
-                    raise AssertionError(f"{self.name}: object observables add up to {start}, not {self.object_dim}")
-            elif key.endswith("_quat") and dim == 4:
-                found.append((key, 0))
-        return tuple(found)
-
 
 def _pose_obs(obj: str) -> tuple[str, ...]:
     return (f"{obj}_pos", f"{obj}_quat", f"{obj}_to_robot0_eef_pos", f"{obj}_to_robot0_eef_quat")
@@ -118,6 +99,37 @@ TASKS: dict[str, TaskSpec] = {
 }
 
 ENV_NAME_TO_TASK = {spec.env_name: name for name, spec in TASKS.items()}
+
+
+def obs_layout(key: str, dim: int, task: str | None) -> list[tuple[str, int]]:
+    """``[(kind, width), ...]`` covering the ``dim`` columns of observation ``key``, kind ``"pos"``,
+    ``"quat"`` (``x, y, z, w``) or ``"other"``: ``*_pos`` and 4-D ``*_quat`` keys whole, and ``object``
+    by the task's observables (``*_pos`` 3-D, ``*_quat`` 4-D, flags 1-D) when their widths add up to
+    ``dim`` (no guessing otherwise)."""
+    if key.endswith("_pos"):
+        return [("pos", dim)]
+    if key.endswith("_quat"):
+        return [("quat", dim)] if dim == 4 else [("other", dim)]
+    if key == "object" and task is not None:
+        spec = get_task(task)
+        if spec.object_dim == dim:
+            parts = [("pos", 3) if name.endswith("_pos") else ("quat", 4) if name.endswith("_quat") else ("other", 1)
+                     for name in spec.object_observables]
+            if sum(w for _, w in parts) == dim:
+                return parts
+    return [("other", dim)]
+
+
+def quaternion_starts(obs_dims: Mapping[str, int], task: str | None) -> tuple[tuple[str, int], ...]:
+    """``(key, start)`` of each quaternion among the keys ``obs_dims`` names (:func:`obs_layout`)."""
+    found = []
+    for key, dim in obs_dims.items():
+        col = 0
+        for kind, width in obs_layout(key, dim, task):
+            if kind == "quat":
+                found.append((key, col))
+            col += width
+    return tuple(found)
 
 
 def get_task(name: str) -> TaskSpec:

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from sahorizon.attention.features import FeatureConfig, FeatureMap, action_windows, key_layout
+from sahorizon.attention.features import FeatureConfig, FeatureMap, action_windows
 
 DIMS = {"object": 10, "robot0_eef_pos": 3, "robot0_eef_quat": 4, "robot0_gripper_qpos": 2}
 
@@ -17,13 +17,6 @@ def frames(n=50, seed=0):
         "robot0_eef_quat": top_down,
         "robot0_gripper_qpos": rng.normal(0.02, 0.001, (n, 2)),
     }
-
-
-def test_lift_object_layout_follows_the_task():
-    assert key_layout("object", 10, "lift") == [("pos", 3), ("quat", 4), ("pos", 3)]
-    assert key_layout("object", 14, "can") == [("pos", 3), ("quat", 4), ("pos", 3), ("quat", 4)]
-    assert key_layout("object", 9, "lift") == [("other", 9)]  # width mismatch: no guessing
-    assert key_layout("robot0_eef_quat", 4, None) == [("quat", 4)]
 
 
 def test_quaternion_sign_is_canonical_even_at_w_zero():

@@ -28,27 +28,11 @@ from typing import Any
 import numpy as np
 
 from sahorizon.config import check_fields
-from sahorizon.tasks import LOW_DIM_KEYS, get_task
+from sahorizon.data.rotation import mean_quaternion, to_hemisphere
+from sahorizon.tasks import LOW_DIM_KEYS, obs_layout
 from sahorizon.timeline import chunk_index_matrix, obs_index_matrix
 
-Kind = str  # "pos", "quat" or "other"
-
-
-def key_layout(key: str, dim: int, task: str | None) -> list[tuple[Kind, int]]:
-    """``[(kind, width), ...]`` covering the ``dim`` columns of observation ``key``."""
-    if key.endswith("_pos"):
-        return [("pos", dim)]
-    if key.endswith("_quat"):
-        return [("quat", dim)] if dim == 4 else [("other", dim)]
-    if key == "object" and task is not None:
-        spec = get_task(task)
-        if spec.object_dim == dim:
-            parts = []
-            for name in spec.object_observables:
-                parts.append(("pos", 3) if name.endswith("_pos") else ("quat", 4) if name.endswith("_quat") else ("other", 1))
-            if sum(w for _, w in parts) == dim:
-                return parts
-    return [("other", dim)]
+Kind = str  # "pos", "quat" or "other" (tasks.obs_layout)
 
 
 @dataclass(frozen=True)
@@ -89,16 +73,14 @@ class FeatureMap:
         if missing:
             raise KeyError(f"frames lack observation keys {missing}; have {sorted(frames)}")
         dims = tuple((k, int(np.asarray(frames[k]).shape[1])) for k in config.keys)
-        layouts = tuple(tuple(key_layout(k, d, task)) for k, d in dims)
+        layouts = tuple(tuple(obs_layout(k, d, task)) for k, d in dims)
         refs = []
         for (key, _), layout in zip(dims, layouts):
             col = 0
             for kind, width in layout:
                 if kind == "quat":
                     q = np.asarray(frames[key], dtype=np.float64)[:, col:col + 4]
-                    _, vecs = np.linalg.eigh(q.T @ q)
-                    ref = vecs[:, -1]
-                    refs.append(tuple(float(v) for v in ref * np.sign(ref[np.argmax(np.abs(ref))])))
+                    refs.append(tuple(float(v) for v in mean_quaternion(q)))
                 col += width
         return cls(config, dims, task, layouts, tuple(refs))
 
@@ -121,8 +103,7 @@ class FeatureMap:
             col = 0
             for kind, width in layout:
                 if kind == "quat":
-                    sign = np.where((x[..., col:col + 4] @ np.asarray(self.quat_refs[q])) < 0, -1.0, 1.0)
-                    x[..., col:col + 4] *= sign[..., None]
+                    x[..., col:col + 4] = to_hemisphere(x[..., col:col + 4], np.asarray(self.quat_refs[q]))
                     q += 1
                 col += width
             parts.append(x)

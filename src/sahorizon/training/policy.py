@@ -19,7 +19,7 @@ from sahorizon.policies.diffusion import PREDICTION_TYPES, DiffusionPolicyConfig
 from sahorizon.policies.unet import UNetConfig
 from sahorizon.policies.vision import VisionEncoderConfig
 from sahorizon.progress import Progress
-from sahorizon.tasks import LOW_DIM_KEYS, PROPRIO_KEYS, get_task
+from sahorizon.tasks import LOW_DIM_KEYS, PROPRIO_KEYS, get_task, quaternion_starts
 from sahorizon.training.distributed import local_batch, use_device
 from sahorizon.training.loop import LoopConfig, TrainLoop
 from sahorizon.training.run import open_run, run_selected
@@ -152,9 +152,9 @@ def train_policy(cfg: TrainConfig, resume: bool = False,
 
 
 def demo_quat_refs(dataset: SequenceDataset, task: str) -> tuple[tuple[str, int, tuple[float, ...]], ...]:
-    """Each quaternion among the dataset's keys (``TaskSpec.quaternions``) with the mean of its
+    """Each quaternion among the dataset's keys (``tasks.quaternion_starts``) with the mean of its
     training frames as the reference hemisphere, or a one-line error when the keys hold none."""
-    places = get_task(task).quaternions(dataset.obs_dims)
+    places = quaternion_starts(dataset.obs_dims, task)
     if not places:
         raise ValueError(f"--canonical-quats: none of the observation keys {', '.join(dataset.obs_keys)} holds a "
                          f"quaternion ({task}'s are in 'object' and robot0_eef_quat)")
