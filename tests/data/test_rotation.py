@@ -116,7 +116,7 @@ def test_shape_errors():
 
 
 def test_mean_quaternion_ignores_signs_and_to_hemisphere_removes_flips():
-    from sahorizon.data.rotation import canonical_quats, mean_quaternion, to_hemisphere
+    from sahorizon.data.rotation import canonical_quats, mean_quaternion, sign_flips, to_hemisphere
 
     rng = np.random.default_rng(0)
     # Square's nut-to-hand quaternion at the grasp: x ≈ ±1, the sign picked per frame.
@@ -127,7 +127,8 @@ def test_mean_quaternion_ignores_signs_and_to_hemisphere_removes_flips():
     assert np.allclose(ref, mean_quaternion(q), atol=1e-9) and ref[0] > 0.99
     on = to_hemisphere(flipped, ref)
     assert np.allclose(on, q)  # every frame back on the +x side
-    assert np.abs(np.diff(on, axis=0)).max() < 0.5 < np.abs(np.diff(flipped, axis=0)).max()
+    assert sign_flips(on).size == 0 and sign_flips(q).size == 0
+    assert np.array_equal(sign_flips(flipped), np.where((flipped[1:, 0] > 0) != (flipped[:-1, 0] > 0))[0] + 1)
     # Only the named slice of the named key changes; numpy and torch agree; the input is not changed.
     obs = np.concatenate([np.ones((200, 3)), flipped, np.full((200, 2), -1.0)], axis=1).astype(np.float32)
     refs = (("object", 3, tuple(ref)),)

@@ -82,21 +82,36 @@ def test_filter_key_trains_on_its_demos_and_delta_actions_are_refused(lift_demos
         train_policy(TrainConfig(data=str(lift_delta_demos), out=str(tmp_path / "delta"), **TINY))
 
 
-def test_canonical_quats_store_the_demos_mean_hemisphere(lift_demos, tmp_path):
+def test_canonical_quats_store_the_demos_mean_hemisphere_of_a_flipping_quaternion(lift_demos, tmp_path):
+    import shutil
+
+    import h5py
     import numpy as np
 
     from sahorizon.data.dataset import SequenceDataset
     from sahorizon.data.rotation import to_hemisphere
 
+    # Lift's demos as written: no quaternion flips sign, so none is canonicalised.
+    train_policy(TrainConfig(data=str(lift_demos), out=str(tmp_path / "plain"), canonical_quats=True, **TINY))
+    assert load_policy(tmp_path / "plain" / "best").config.quat_refs == ()
+    # The same demos with the hand's quaternion negated on every other frame, as robosuite's per-frame
+    # sign choice does near w = 0: that one is put on its mean hemisphere; the cube's is left alone.
+    path = tmp_path / "flipping.hdf5"
+    shutil.copy(lift_demos, path)
+    with h5py.File(path, "a") as f:
+        for name in f["data"]:
+            quat = f["data"][name]["obs/robot0_eef_quat"]
+            quat[1::2] = -quat[1::2]
     out = tmp_path / "q"
-    train_policy(TrainConfig(data=str(lift_demos), out=str(out), canonical_quats=True, **TINY))
+    train_policy(TrainConfig(data=str(path), out=str(out), canonical_quats=True, **TINY))
     policy = load_policy(out / "best")
     refs = policy.config.quat_refs
-    assert [(k, s) for k, s, _ in refs] == [("object", 3), ("robot0_eef_quat", 0)]
-    frames = SequenceDataset(lift_demos, task="lift", obs_horizon=2, pred_horizon=8, split="train").frames()
-    ref = np.array(refs[1][2])
+    assert [(k, s) for k, s, _ in refs] == [("robot0_eef_quat", 0)]
+    frames = SequenceDataset(path, task="lift", obs_horizon=2, pred_horizon=8, split="train").frames()
+    ref = np.array(refs[0][2])
     on = to_hemisphere(frames["robot0_eef_quat"].astype(np.float64), ref)
     assert np.isclose(np.linalg.norm(ref), 1.0) and (on @ ref >= 0).all()
+    assert np.abs(np.diff(on, axis=0)).max() < 0.5  # continuous again
     lo, hi = policy.normalizer.bounds("robot0_eef_quat")  # fitted on the frames as the policy sees them
     assert np.allclose(lo.numpy(), on.min(axis=0), atol=1e-5) and np.allclose(hi.numpy(), on.max(axis=0), atol=1e-5)
     with pytest.raises(ValueError, match="--canonical-quats: none of the observation keys robot0_eef_pos"):

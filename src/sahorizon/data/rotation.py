@@ -166,6 +166,14 @@ def to_hemisphere(quats, ref):
     return quats * (1.0 - 2.0 * ((quats @ ref) < 0))[..., None]
 
 
+def sign_flips(quats: np.ndarray, threshold: float = 0.5) -> np.ndarray:
+    """``(T, 4)`` quaternions of consecutive frames -> the frames ``t`` where ``|q_t - q_{t-1}|``
+    exceeds ``threshold``: a sign flip, since a control step never turns the hand or an object far
+    enough to move a unit quaternion by 0.5 (~60°), while a flip near ``±e_i`` moves it by ~2."""
+    q = _as_float(quats, 4, "quats")
+    return np.where(np.linalg.norm(np.diff(q, axis=0), axis=-1) > threshold)[0] + 1
+
+
 def canonical_quats(x, key: str, quat_refs: tuple[tuple[str, int, tuple[float, ...]], ...]):
     """``x`` ``(..., D)``, observation ``key`` (numpy array or torch tensor), with each quaternion that
     ``quat_refs`` (``(key, start, ref)``) names in it put on its reference's hemisphere

@@ -7,12 +7,13 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 
 from sahorizon.data.actions import require_absolute
 from sahorizon.data.dataset import SequenceDataset, fit_normalizer
 from sahorizon.data.hdf5 import DemoFile
-from sahorizon.data.rotation import mean_quaternion
+from sahorizon.data.rotation import mean_quaternion, sign_flips
 from sahorizon.outputs import POLICY_RUN
 from sahorizon.policies import DiffusionPolicy
 from sahorizon.policies.diffusion import PREDICTION_TYPES, DiffusionPolicyConfig
@@ -152,15 +153,27 @@ def train_policy(cfg: TrainConfig, resume: bool = False,
 
 
 def demo_quat_refs(dataset: SequenceDataset, task: str) -> tuple[tuple[str, int, tuple[float, ...]], ...]:
-    """Each quaternion among the dataset's keys (``tasks.quaternion_starts``) with the mean of its
-    training frames as the reference hemisphere, or a one-line error when the keys hold none."""
+    """Each quaternion among the dataset's keys (``tasks.quaternion_starts``) whose sign flips between
+    frames of a training demo (``rotation.sign_flips``), with the mean of its frames as the reference
+    hemisphere; or a one-line error when the keys hold no quaternion.
+
+    Why only those: one that never flips (robosuite integrates a body's own quaternion continuously)
+    is better left as it is, since any hemisphere cuts the rotations 180° from its reference, which
+    Square's nut, turned freely on the table, does reach (benchmarks/quat_flips.py: 20 flips made in
+    its own quaternion, against 2299 removed from the nut-to-hand one).
+    """
     places = quaternion_starts(dataset.obs_dims, task)
     if not places:
         raise ValueError(f"--canonical-quats: none of the observation keys {', '.join(dataset.obs_keys)} holds a "
                          f"quaternion ({task}'s are in 'object' and robot0_eef_quat)")
     frames = dataset.frames()
-    return tuple((key, start, tuple(float(v) for v in mean_quaternion(frames[key][:, start:start + 4])))
-                 for key, start in places)
+    firsts = np.cumsum(dataset.episode_lengths)[:-1]  # an episode's first frame follows another episode's last
+    refs = []
+    for key, start in places:
+        q = frames[key][:, start:start + 4]
+        if np.setdiff1d(sign_flips(q), firsts).size:
+            refs.append((key, start, tuple(float(v) for v in mean_quaternion(q))))
+    return tuple(refs)
 
 
 def demo_task(data: str | Path, obs_keys: tuple[str, ...], filter_key: str | None = None) -> str:
