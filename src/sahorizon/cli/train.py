@@ -58,10 +58,10 @@ def policy(
     obs_key: Annotated[list[str] | None, typer.Option(help="Low-dim observation key the policy reads (repeat the "
                                                            "option). Default: object + robot state, or the robot's "
                                                            "state only (eef pos, quat, gripper) with --camera.")] = None,
-    canonical_quats: Annotated[bool, typer.Option("--canonical-quats", help="Put each quaternion the keys hold "
-                                                  "(robomimic's object poses, robot0_eef_quat) on the hemisphere of "
-                                                  "its demos' mean, so its sign does not flip between frames "
-                                                  "(Square's nut-to-hand quaternion does, at the grasp).")] = False,
+    canonical_quats: Annotated[bool, typer.Option("--canonical-quats", help="Put each quaternion among the keys "
+                                                  "(robomimic's object poses, robot0_eef_quat) whose sign flips "
+                                                  "between the demos' frames on the hemisphere of its demos' mean "
+                                                  "(Square's nut-to-hand quaternion flips at the grasp).")] = False,
     vision_width: Annotated[int, typer.Option(help="Image encoder's first-stage channels (ResNet-18: 64; "
                                                    "32 is the half-width one; a multiple of 16).")] = 64,
     crop: Annotated[int | None, typer.Option(help="Random-crop size while training (default: the frames' size "

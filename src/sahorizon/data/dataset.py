@@ -20,7 +20,7 @@ from torch.utils.data import Dataset
 
 from sahorizon.data.hdf5 import DemoFile
 from sahorizon.data.normalizer import MinMaxNormalizer
-from sahorizon.data.rotation import actions_to_rot6d, canonical_quats
+from sahorizon.data.rotation import actions_to_rot6d, canonical_quats, QuatRefs
 from sahorizon.tasks import LOW_DIM_KEYS
 from sahorizon.timeline import chunk_indices, chunk_indices_at, obs_indices, obs_indices_at
 
@@ -154,7 +154,7 @@ class SequenceDataset(Dataset):
 
 
 def fit_normalizer(dataset: SequenceDataset, min_range: float = 1e-4,
-                   quat_refs: tuple[tuple[str, int, tuple[float, ...]], ...] = ()) -> MinMaxNormalizer:
+                   quat_refs: QuatRefs = ()) -> MinMaxNormalizer:
     """Min–max statistics over all frames of the dataset's split (obs keys and ``"action"``), with
     the quaternions ``quat_refs`` names on their hemispheres as the policy will see them.
 

@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import numpy as np
 
+QuatRefs = tuple[tuple[str, int, tuple[float, ...]], ...]  # (obs key, start, (x, y, z, w) reference) each
+
 # Below this angle (radians) the closed-form ratios sin(θ)/θ etc. are replaced by their
 # Taylor series: the direct formulas lose all precision as θ → 0.
 _SMALL_ANGLE = 1e-4
@@ -174,7 +176,7 @@ def sign_flips(quats: np.ndarray, threshold: float = 0.5) -> np.ndarray:
     return np.where(np.linalg.norm(np.diff(q, axis=0), axis=-1) > threshold)[0] + 1
 
 
-def canonical_quats(x, key: str, quat_refs: tuple[tuple[str, int, tuple[float, ...]], ...]):
+def canonical_quats(x, key: str, quat_refs: QuatRefs):
     """``x`` ``(..., D)``, observation ``key`` (numpy array or torch tensor), with each quaternion that
     ``quat_refs`` (``(key, start, ref)``) names in it put on its reference's hemisphere
     (:func:`to_hemisphere`); ``x`` itself when it names none."""

@@ -18,7 +18,7 @@ from torch import nn
 
 from sahorizon.config import did_you_mean
 from sahorizon.data.normalizer import MinMaxNormalizer
-from sahorizon.data.rotation import actions_from_rot6d, actions_to_rot6d, canonical_quats
+from sahorizon.data.rotation import actions_from_rot6d, actions_to_rot6d, canonical_quats, QuatRefs
 from sahorizon.policies.base import ENV_ACTION_DIM, PolicySpec
 
 ACTION_KEY = "action"  # the normaliser field of the actions, as in data/dataset.py
@@ -133,7 +133,7 @@ def check_choice(name: str, value: str, choices: tuple[str, ...]) -> None:
         raise ValueError(f"{name} must be one of {', '.join(choices)}; got {value!r}{did_you_mean(str(value), choices)}")
 
 
-def check_quat_refs(refs: Any, obs_dims: Mapping[str, int]) -> tuple[tuple[str, int, tuple[float, ...]], ...]:
+def check_quat_refs(refs: Any, obs_dims: Mapping[str, int]) -> QuatRefs:
     """``quat_refs`` as ``((key, start, (x, y, z, w)), ...)`` after checking each names a 4-wide slice of
     an observation key and a non-zero reference (a one-line error otherwise)."""
     out = []

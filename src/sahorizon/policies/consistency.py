@@ -96,6 +96,7 @@ from torch.func import functional_call
 
 from sahorizon.config import check_fields
 from sahorizon.data.normalizer import MinMaxNormalizer
+from sahorizon.data.rotation import QuatRefs
 from sahorizon.policies.base import ObsDims, PolicySpec, SamplingTrace, TracedChunk
 from sahorizon.policies.chunk_module import ChunkModule, check_choice, check_normalizer, rand, randint, randn
 from sahorizon.policies.diffusion import DiffusionPolicy, DiffusionPolicyConfig
@@ -177,7 +178,7 @@ class ConsistencyPolicyConfig:
         return self.teacher.pred_horizon
 
     @property
-    def quat_refs(self) -> tuple[tuple[str, int, tuple[float, ...]], ...]:
+    def quat_refs(self) -> QuatRefs:
         return self.teacher.quat_refs
 
     @property

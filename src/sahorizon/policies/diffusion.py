@@ -32,6 +32,7 @@ from diffusers import DDIMScheduler, DDPMScheduler
 
 from sahorizon.config import check_fields
 from sahorizon.data.normalizer import MinMaxNormalizer
+from sahorizon.data.rotation import QuatRefs
 from sahorizon.policies.base import ENV_ACTION_DIM, ObsDims, PolicySpec, SamplingTrace, TracedChunk, freeze_obs_dims
 from sahorizon.policies.chunk_module import (ACTION_KEY, ChunkModule, check_choice, check_normalizer, check_quat_refs,
                                              randint, randn)
@@ -70,7 +71,7 @@ class DiffusionPolicyConfig:
     vision: VisionEncoderConfig | None = None  # a vision policy's cameras and encoder (None: low-dim only)
     # (key, start, (x, y, z, w) reference): a quaternion in an observation key, put on its reference's
     # hemisphere before normalising (data/rotation.to_hemisphere; `train policy --canonical-quats`)
-    quat_refs: tuple[tuple[str, int, tuple[float, ...]], ...] = ()
+    quat_refs: QuatRefs = ()
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "obs_keys", tuple(self.obs_keys))

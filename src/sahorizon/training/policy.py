@@ -13,7 +13,7 @@ import torch
 from sahorizon.data.actions import require_absolute
 from sahorizon.data.dataset import SequenceDataset, fit_normalizer
 from sahorizon.data.hdf5 import DemoFile
-from sahorizon.data.rotation import mean_quaternion, sign_flips
+from sahorizon.data.rotation import mean_quaternion, sign_flips, QuatRefs
 from sahorizon.outputs import POLICY_RUN
 from sahorizon.policies import DiffusionPolicy
 from sahorizon.policies.diffusion import PREDICTION_TYPES, DiffusionPolicyConfig
@@ -42,7 +42,7 @@ class TrainConfig:
     sampler: str = "ddim"
     prediction_type: str = "epsilon"  # or "v_prediction" (a consistency student's v teacher) or "sample"
     obs_keys: tuple[str, ...] | None = None  # None: LOW_DIM_KEYS, or PROPRIO_KEYS for a vision policy
-    canonical_quats: bool = False  # put the keys' quaternions on the demos' mean hemisphere (sign flips; README, K)
+    canonical_quats: bool = False  # flipping quaternions on the demos' mean hemisphere (demo_quat_refs; README, K)
     cameras: tuple[str, ...] = ()  # a vision policy's cameras (the data's obs/<camera>_image; issue J)
     vision_width: int = 64  # the image encoder's first-stage channels (64: ResNet-18's, 32: half width)
     crop: int | None = None  # random-crop size while training (None: the frames' size - 8, DP's 76 of 84)
@@ -152,7 +152,7 @@ def train_policy(cfg: TrainConfig, resume: bool = False,
     return TrainResult(out, result.steps, result.final_loss, result.seconds, best)
 
 
-def demo_quat_refs(dataset: SequenceDataset, task: str) -> tuple[tuple[str, int, tuple[float, ...]], ...]:
+def demo_quat_refs(dataset: SequenceDataset, task: str) -> QuatRefs:
     """Each quaternion among the dataset's keys (``tasks.quaternion_starts``) whose sign flips between
     frames of a training demo (``rotation.sign_flips``), with the mean of its frames as the reference
     hemisphere; or a one-line error when the keys hold no quaternion.
