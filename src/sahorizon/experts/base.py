@@ -99,10 +99,8 @@ def body_pose(env: RobosuiteEnv, body: str) -> tuple[np.ndarray, Rotation]:
 
 def gripper_site_pose(env: RobosuiteEnv) -> Pose:
     """The gripper site's true pose now (where the arm is, not where it was told to be)."""
-    sim = env.raw.sim
-    sid = env.raw.robots[0].eef_site_id["right"]
-    return Pose(np.array(sim.data.site_xpos[sid]),
-                Rotation.from_matrix(np.array(sim.data.site_xmat[sid]).reshape(3, 3)))
+    pos, rot = env.eef_site_pose()
+    return Pose(pos, Rotation.from_matrix(rot))
 
 
 def object_in_hand(env: RobosuiteEnv, body: str) -> Pose:

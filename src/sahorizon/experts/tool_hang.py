@@ -91,7 +91,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from sahorizon.envs.robosuite_env import RobosuiteEnv
-from sahorizon.experts.base import GRIPPER_CLOSED, GRIPPER_OPEN, Expert, Pose, body_pose, top_down
+from sahorizon.experts.base import GRIPPER_CLOSED, GRIPPER_OPEN, Expert, Pose, body_pose, gripper_site_pose, top_down
 
 UP = np.array([0.0, 0.0, 1.0])
 
@@ -104,16 +104,10 @@ def _frame_rot(z_axis: np.ndarray, x_axis: np.ndarray) -> Rotation:
     return Rotation.from_matrix(np.stack([x, np.cross(z, x), z], axis=1))
 
 
-def _grip_pose(env: RobosuiteEnv) -> tuple[np.ndarray, Rotation]:
-    """True pose of the gripper site, the frame the absolute OSC tracks."""
-    sim = env.raw.sim
-    sid = sim.model.site_name2id("gripper0_right_grip_site")
-    return np.array(sim.data.site_xpos[sid]), Rotation.from_matrix(sim.data.site_xmat[sid].reshape(3, 3))
-
-
 def _in_grip(env: RobosuiteEnv, pos: np.ndarray, rot: Rotation) -> tuple[np.ndarray, Rotation]:
     """A world pose expressed in the gripper-site frame."""
-    g_pos, g_rot = _grip_pose(env)
+    grip = gripper_site_pose(env)
+    g_pos, g_rot = grip.pos, grip.rot
     return g_rot.inv().apply(pos - g_pos), g_rot.inv() * rot
 
 
