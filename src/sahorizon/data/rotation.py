@@ -180,15 +180,13 @@ def canonical_quats(x, key: str, quat_refs: QuatRefs):
     """``x`` ``(..., D)``, observation ``key`` (numpy array or torch tensor), with each quaternion that
     ``quat_refs`` (``(key, start, ref)``) names in it put on its reference's hemisphere
     (:func:`to_hemisphere`); ``x`` itself when it names none."""
-    for ref_key, start, ref in quat_refs:
-        if ref_key != key:
-            continue
-        if hasattr(x, "new_tensor"):  # torch, without importing it here
-            x = x.clone()
-            r = x.new_tensor(ref)
-        else:
-            x = np.array(x, copy=True)
-            r = np.asarray(ref, dtype=x.dtype)
+    mine = [(start, ref) for ref_key, start, ref in quat_refs if ref_key == key]
+    if not mine:
+        return x
+    torch_like = hasattr(x, "new_tensor")  # a torch tensor, without importing torch here
+    x = x.clone() if torch_like else np.array(x, copy=True)
+    for start, ref in mine:
+        r = x.new_tensor(ref) if torch_like else np.asarray(ref, dtype=x.dtype)
         x[..., start:start + 4] = to_hemisphere(x[..., start:start + 4], r)
     return x
 
