@@ -15,7 +15,9 @@ With it, per episode: the step of the first gripper close, the end effector's ho
 from the object's centre and its height above it at that close (cm), how many times the gripper
 closed while the object was still on the table (grasp attempts), the executed gripper changes, and
 how sharply the first close switches (``close_ramp_steps``: steps from the last command at or below
--0.9 to the first at or above +0.9; 1 is a clean switch).
+-0.9 to the first at or above +0.9; 1 is a clean switch), and for each quaternion the policy reads
+(``tasks.quaternion_starts``) how often its sign flipped between steps (``rotation.sign_flips``) in
+the whole episode, up to the first close and within 16 steps of it (``quat_flips``).
 A policy's episodes can be checked against committed rows (``--expect ROWS``: each replayed outcome
 must equal the row's; on Can's rows all 200 did, though 9 of them changed the gripper a different
 number of times than their rows say, so a replay is the benchmark's episode in outcome, not always
@@ -38,6 +40,7 @@ import numpy as np
 
 from sahorizon.attention.diagnose import gripper_events
 from sahorizon.coherence import gripper_changes
+from sahorizon.data.rotation import sign_flips
 from sahorizon.envs.disturbance import make_env
 from sahorizon.evaluation.jobs import SamplerOverride
 from sahorizon.evaluation.results import episode_log
@@ -45,6 +48,7 @@ from sahorizon.evaluation.rollout import rollout
 from sahorizon.policies import load_policy
 from sahorizon.progress import ProgressBars, emit
 from sahorizon.rules import FixedSpec
+from sahorizon.tasks import quaternion_starts
 
 LIFTED, ON_TABLE = 0.03, 0.01  # m above the object's starting height
 # ToolHang's object vector (tasks.TASKS): the base's, the frame's and the tool's poses (14 each: position,
@@ -121,6 +125,11 @@ def phases(obs: list[dict], actions: list[np.ndarray], success: bool, task: str 
         offset = eef[first] - obj[first]
         row["close_offset_cm"] = round(float(np.linalg.norm(offset[:2])) * 100, 3)
         row["close_height_cm"] = round(float(offset[2]) * 100, 3)
+    for key, start in quaternion_starts({k: len(v) for k, v in obs[0].items() if np.ndim(v) == 1}, task):
+        at = sign_flips(np.array([o[key][start:start + 4] for o in obs]))  # steps where the policy's input flipped
+        row.setdefault("quat_flips", {})[f"{key}[{start}]"] = {
+            "flips": len(at), "before_first_close": int((at <= first).sum()) if first is not None else len(at),
+            "within_16_of_first_close": int((np.abs(at - first) <= 16).sum()) if first is not None else 0}
     if success:
         row["phase"] = "success"
     elif task == "tool_hang":
@@ -175,6 +184,11 @@ def summary(name: str, rows: list[dict], task: str) -> list[str]:
         height = [r["close_height_cm"] for r in group if "close_height_cm" in r]
         lines.append(f"  {label}: first close {np.median(height):.2f} cm above the object (median), offset median {np.median(off):.2f} cm (90th pct {np.percentile(off, 90):.2f}),"
                      f" close ramp median {np.median(ramp):.0f} steps, grasp attempts mean {np.mean(attempts):.2f}, gripper changes mean {np.mean([r['gripper_changes'] for r in group]):.1f}")
+        for quat in group[0].get("quat_flips", {}):
+            counts = [r["quat_flips"][quat] for r in group]
+            lines.append(f"    {quat} sign flips: {sum(c['flips'] > 0 for c in counts)} of {len(group)} episodes have any, mean "
+                         f"{np.mean([c['flips'] for c in counts]):.2f} ({np.mean([c['before_first_close'] for c in counts]):.2f} up to the first close, "
+                         f"{np.mean([c['within_16_of_first_close'] for c in counts]):.2f} within 16 steps of it)")
     return lines
 
 
