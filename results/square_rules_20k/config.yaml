@@ -1,0 +1,53 @@
+# the config of the last run that wrote these rows, whole where that run was narrowed (paths relative to this folder; `sahorizon benchmark --config` reruns it)
+out: .
+target_avg_horizon: 16
+episodes: 100
+seed_start: 100000
+rules:
+- fixed
+- sa
+- random
+rule_options: {}
+calibration:
+  tolerance: 0.25
+  max_iterations: 16
+  initial_c_att: null
+  episodes: 20
+  seed_start: 300000
+  confirm_episodes: 140
+  off_target_episodes: 160
+protocol: global
+gamma: 0.5
+t_min: 1
+pareto:
+  exec_horizons:
+  - 32
+  target_avg_horizons: []
+workers: 1
+threads: 1
+backend: local
+max_steps: null
+disturbances:
+  none:
+    kind: none
+    trigger_distance: 0.06
+    speed: 0.05
+    magnitude: 0.06
+    seed: 0
+  jumping:
+    kind: jumping
+    trigger_distance: 0.06
+    speed: 0.05
+    magnitude: 0.04
+    seed: 0
+coherence:
+  none:
+    mode: none
+    steps: 4
+    samples: 4
+    until: 1.0
+tasks:
+  square:
+    checkpoints:
+    - ../../artifacts/square_policy_20k
+    forecaster: ../../artifacts/square_forecaster32
