@@ -15,7 +15,7 @@ With it, per episode: the step of the first gripper close, the end effector's ho
 from the object's centre and its height above it at that close (cm), how many times the gripper
 closed while the object was still on the table (grasp attempts), the executed gripper changes, and
 how sharply the first close switches (``close_ramp_steps``: steps from the last command at or below
--0.9 to the first at or above +0.9; 1 is a clean switch), and for each quaternion the policy reads
+-0.9 to the first at or above +0.9; 1 is a clean switch), and for each quaternion in the observation
 (``tasks.quaternion_starts``) how often its sign flipped between steps (``rotation.sign_flips``) in
 the whole episode, up to the first close and within 16 steps of it (``quat_flips``).
 A policy's episodes can be checked against committed rows (``--expect ROWS``: each replayed outcome
