@@ -23,7 +23,7 @@ pareto:
   exec_horizons:
   - 32
   target_avg_horizons: []
-workers: 1
+workers: 2
 threads: 1
 backend: local
 max_steps: null
