@@ -2,14 +2,18 @@
 
 from __future__ import annotations
 
+import runpy
+import sys
 import threading
+from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 from diffusers import DDIMScheduler
 
-from sahorizon.policies import ConsistencyPolicy, ConsistencyPolicyConfig, UNetConfig
+from sahorizon.policies import ConsistencyPolicy, ConsistencyPolicyConfig, UNetConfig, load_policy, save_policy
 from sahorizon.policies.consistency import CLEAN, SIGMA_DATA
 
 from .conftest import gen, random_batch, random_obs, tiny_config, tiny_consistency, tiny_diffusion
@@ -269,6 +273,52 @@ def test_sampling_is_seeded_runs_its_jumps_and_traces_each(steps):
     assert not torch.allclose(policy.predict_chunk(obs, gen(1)), traced.actions)
     other = 4 - steps  # the other count, from the same checkpoint
     assert not torch.allclose(policy.predict_chunk(obs, gen(0), num_inference_steps=other), traced.actions)
+
+
+def test_noise_scale_tempers_the_draws_and_zero_makes_sampling_deterministic():
+    config = ConsistencyPolicyConfig(tiny_config(), num_inference_steps=3, noise_scale=0.5)
+    assert ConsistencyPolicyConfig.from_dict(config.to_dict()) == config
+    assert "noise_scale" not in ConsistencyPolicyConfig(tiny_config()).to_dict()  # CP's draws: configs as before
+    with pytest.raises(ValueError, match=r"noise_scale must be a number in \[0, 1\], got 1.5"):
+        ConsistencyPolicyConfig(tiny_config(), noise_scale=1.5)
+    policy = _perturbed(tiny_consistency())
+    obs = random_obs(policy.spec)
+    chunks = {}
+    for scale in (1.0, 0.5, 0.0):
+        tempered = ConsistencyPolicy(replace(policy.config, noise_scale=scale), policy.normalizer)
+        tempered.load_state_dict(policy.state_dict())
+        tempered.eval()
+        chunks[scale] = [tempered.predict_chunk(obs, gen(s), num_inference_steps=n) for s in (0, 1) for n in (1, 3)]
+    assert all(torch.equal(a, b) for a, b in zip(chunks[1.0], [policy.predict_chunk(obs, gen(s), num_inference_steps=n)
+                                                                  for s in (0, 1) for n in (1, 3)]))
+    assert not torch.allclose(chunks[0.5][0], chunks[1.0][0]) and not torch.allclose(chunks[0.5][0], chunks[0.5][2])
+    cp1_seed0, cp3_seed0, cp1_seed1, cp3_seed1 = chunks[0.0]
+    assert torch.equal(cp1_seed0, cp1_seed1) and torch.equal(cp3_seed0, cp3_seed1)  # no noise left to seed
+
+
+def test_tempered_copy_keeps_the_weights_sets_the_scale_and_refuses_other_checkpoints(tmp_path, monkeypatch, capsys):
+    script = str(Path(__file__).resolve().parents[2] / "benchmarks" / "tempered_copy.py")
+
+    def run(*argv: str) -> None:
+        monkeypatch.setattr(sys, "argv", ["tempered_copy.py", *argv])
+        runpy.run_path(script, run_name="__main__")
+
+    policy = _perturbed(tiny_consistency())
+    source = save_policy(policy, tmp_path / "student")
+    run(str(source), str(tmp_path / "tempered"), "--noise-scale", "0")
+    copy = load_policy(tmp_path / "tempered")
+    assert copy.config == replace(policy.config, noise_scale=0.0) and "noise_scale 0.0" in capsys.readouterr().out
+    assert all(torch.equal(a, b) for a, b in zip(copy.state_dict().values(), policy.state_dict().values()))
+    obs = random_obs(policy.spec)
+    assert torch.equal(copy.predict_chunk(obs, gen(0)), copy.predict_chunk(obs, gen(1)))
+    with pytest.raises(SystemExit, match="exists; choose a new folder"):
+        run(str(source), str(tmp_path / "tempered"), "--noise-scale", "0.5")
+    with pytest.raises(SystemExit, match=r"--noise-scale 2.0: .*noise_scale must be a number in \[0, 1\]"):
+        run(str(source), str(tmp_path / "other"), "--noise-scale", "2")
+    teacher = save_policy(tiny_diffusion(), tmp_path / "teacher")
+    with pytest.raises(SystemExit, match="is a DiffusionPolicy, not a consistency student"):
+        run(str(teacher), str(tmp_path / "other"), "--noise-scale", "0")
+    assert not (tmp_path / "other").exists()
 
 
 def test_concurrent_sampling_matches_sequential():

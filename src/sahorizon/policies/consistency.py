@@ -78,7 +78,10 @@ low ones included (which the edm read of an ε teacher loses). CP's teacher is E
 ``x ~ N(0, I)``, each later one from the previous clean estimate noised afresh to its level (CP's
 chaining; CP's own three levels are σ 80, 12 and 0.885 of its Karras grid), every jump straight
 to clean. The clean estimate is clipped to [-1, 1] when ``clip_sample`` (CP clamps its outputs).
-The trace holds each step's clean estimate (``K = n``).
+The trace holds each step's clean estimate (``K = n``). ``noise_scale`` s multiplies every Gaussian
+draw (``x ~ N(0, s² I)`` and the chaining noise): 1 is CP's; 0 makes the chunk a function of the
+observation alone (README "Consistency Policy": Can's CP-1 at s = 0, chosen on selection seeds;
+``benchmarks/tempered_copy.py`` writes a checkpoint copy with another s).
 """
 
 from __future__ import annotations
@@ -123,6 +126,7 @@ class ConsistencyPolicyConfig:
     top_level: int | None = None  # None: DDIM-16's first timestep (90 for K = 100)
     output: str = "epsilon"  # the network's output read as ε (the teacher's), "edm" (CP's preconditioning), "hybrid" or "v"
     hybrid_sigma: float = 2.0  # "hybrid": EDM's read where σ exceeds this (level 90's σ is 7, 60's 1.4), ε's below
+    noise_scale: float = 1.0  # sampling's Gaussian draws (initial and chaining) times this: 1 is CP's, < 1 a tempered draw
 
     def __post_init__(self) -> None:
         if not isinstance(self.teacher, DiffusionPolicyConfig):
@@ -147,6 +151,9 @@ class ConsistencyPolicyConfig:
         if isinstance(self.hybrid_sigma, bool) or not isinstance(self.hybrid_sigma, (int, float)) \
                 or not self.hybrid_sigma > 0:
             raise ValueError(f"ConsistencyPolicyConfig.hybrid_sigma must be a number > 0, got {self.hybrid_sigma!r}")
+        if isinstance(self.noise_scale, bool) or not isinstance(self.noise_scale, (int, float)) \
+                or not 0 <= self.noise_scale <= 1:
+            raise ValueError(f"ConsistencyPolicyConfig.noise_scale must be a number in [0, 1], got {self.noise_scale!r}")
         self.resolve_sampler(None, self.num_inference_steps)
 
     @property
@@ -212,7 +219,8 @@ class ConsistencyPolicyConfig:
     def to_dict(self) -> dict[str, Any]:
         return {"teacher": self.teacher.to_dict(), "num_inference_steps": self.num_inference_steps,
                 "top_level": self.top_level, "output": self.output,
-                **({"hybrid_sigma": self.hybrid_sigma} if self.output == "hybrid" else {})}
+                **({"hybrid_sigma": self.hybrid_sigma} if self.output == "hybrid" else {}),
+                **({"noise_scale": self.noise_scale} if self.noise_scale != 1 else {})}
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> ConsistencyPolicyConfig:
@@ -486,13 +494,14 @@ class ConsistencyPolicy(ChunkModule):
             if prefix is not None:
                 known = self._normalized_prefix(prefix, rows)  # (B, P, A)
                 tied = max(1, int(round(float(prefix_until) * steps)))
-            x = randn(shape, generator, cond.device, cond.dtype)  # (B, T_H, A) at the first level
+            scale = float(self.config.noise_scale)
+            x = scale * randn(shape, generator, cond.device, cond.dtype)  # (B, T_H, A) at the first level
             clean = torch.full((rows,), CLEAN, dtype=torch.long, device=cond.device)
             x0, denoised = x, []
             for i, level in enumerate(levels):
                 t = torch.full((rows,), level, dtype=torch.long, device=cond.device)
                 if i:  # CP's chaining: the last clean estimate, noised afresh to this level
-                    x = self._noised(x0, t, randn(shape, generator, cond.device, cond.dtype))
+                    x = self._noised(x0, t, scale * randn(shape, generator, cond.device, cond.dtype))
                 _, x0 = self.jump(x, t, clean, cond, clip=self.config.teacher.clip_sample)
                 if known is not None and i < tied:
                     x0 = torch.cat([known, x0[:, known.shape[1]:]], dim=1)
