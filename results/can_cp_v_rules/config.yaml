@@ -35,7 +35,7 @@ pareto:
   - 8
   - 32
   target_avg_horizons: []
-workers: 1
+workers: 2
 threads: 1
 backend: local
 max_steps: null
