@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -68,7 +69,15 @@ TINY_VARIANTS: dict[str, Callable[[], torch.nn.Module]] = {
     "consistency (hybrid output)": lambda: ConsistencyPolicy.from_teacher(tiny_diffusion(), output="hybrid").eval(),
     "diffusion (v prediction)": lambda: tiny_diffusion(prediction_type="v_prediction"),
     "consistency (v output)": lambda: ConsistencyPolicy.from_teacher(tiny_diffusion(prediction_type="v_prediction"),
-                                                                     output="v").eval()}
+                                                                     output="v").eval(),
+    "consistency (noise scale 0)": lambda: tempered_student(tiny_consistency(), 0.0)}
+
+
+def tempered_student(student: ConsistencyPolicy, scale: float) -> ConsistencyPolicy:
+    """The same weights sampled with their Gaussian draws times ``scale`` (``noise_scale``)."""
+    tempered = ConsistencyPolicy(replace(student.config, noise_scale=scale), student.normalizer)
+    tempered.load_state_dict(student.state_dict())
+    return tempered.eval()
 
 
 @pytest.fixture(autouse=True)

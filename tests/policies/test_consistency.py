@@ -16,7 +16,7 @@ from diffusers import DDIMScheduler
 from sahorizon.policies import ConsistencyPolicy, ConsistencyPolicyConfig, UNetConfig, load_policy, save_policy
 from sahorizon.policies.consistency import CLEAN, SIGMA_DATA
 
-from .conftest import gen, random_batch, random_obs, tiny_config, tiny_consistency, tiny_diffusion
+from .conftest import gen, random_batch, random_obs, tempered_student, tiny_config, tiny_consistency, tiny_diffusion
 
 
 def _perturbed(policy: ConsistencyPolicy, seed: int = 0) -> ConsistencyPolicy:
@@ -285,9 +285,7 @@ def test_noise_scale_tempers_the_draws_and_zero_makes_sampling_deterministic():
     obs = random_obs(policy.spec)
     chunks = {}
     for scale in (1.0, 0.5, 0.0):
-        tempered = ConsistencyPolicy(replace(policy.config, noise_scale=scale), policy.normalizer)
-        tempered.load_state_dict(policy.state_dict())
-        tempered.eval()
+        tempered = tempered_student(policy, scale)
         chunks[scale] = [tempered.predict_chunk(obs, gen(s), num_inference_steps=n) for s in (0, 1) for n in (1, 3)]
     assert all(torch.equal(a, b) for a, b in zip(chunks[1.0], [policy.predict_chunk(obs, gen(s), num_inference_steps=n)
                                                                   for s in (0, 1) for n in (1, 3)]))
