@@ -43,8 +43,12 @@ def main() -> None:
         type(policy.config).from_dict(stored["config"])  # validates the value before anything is written
     except ValueError as exc:
         sys.exit(f"error: --noise-scale {args.noise_scale}: {exc}")
-    shutil.copytree(args.checkpoint, args.out)
-    (args.out / "config.json").write_text(json.dumps(stored, indent=2) + "\n")
+    # written whole beside OUT and renamed onto it: a killed copy never leaves OUT with the old scale
+    partial = args.out.with_name(f".{args.out.name}.partial")
+    shutil.rmtree(partial, ignore_errors=True)
+    shutil.copytree(args.checkpoint, partial)
+    (partial / "config.json").write_text(json.dumps(stored, indent=2) + "\n")
+    partial.rename(args.out)
     copy = load_policy(args.out)
     print(f"{args.out}: noise_scale {copy.config.noise_scale} (weights of {args.checkpoint})")
 

@@ -305,6 +305,7 @@ def test_tempered_copy_keeps_the_weights_sets_the_scale_and_refuses_other_checkp
     source = save_policy(policy, tmp_path / "student")
     run(str(source), str(tmp_path / "tempered"), "--noise-scale", "0")
     copy = load_policy(tmp_path / "tempered")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["student", "tempered"]  # no partial copy left beside it
     assert copy.config == replace(policy.config, noise_scale=0.0) and "noise_scale 0.0" in capsys.readouterr().out
     assert all(torch.equal(a, b) for a, b in zip(copy.state_dict().values(), policy.state_dict().values()))
     obs = random_obs(policy.spec)

@@ -116,6 +116,11 @@ DSM_LEVELS: tuple[str, ...] = ("clean", "same")  # where the denoising term's ju
 CLEAN = -1  # the level of a clean chunk (ᾱ = 1), below the teacher's timesteps 0..K-1
 
 
+def _is_number(value: Any) -> bool:
+    """A config number: an int or a float, not a bool (``True > 0`` would pass a range check)."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
 @dataclass(frozen=True)
 class ConsistencyPolicyConfig:
     """``teacher``: the teacher's settings (observations, horizons, UNet widths, noise schedule),
@@ -148,11 +153,9 @@ class ConsistencyPolicyConfig:
             other = "v" if self.teacher.prediction_type == "v_prediction" else "epsilon, edm or hybrid"
             raise ValueError(f"output {self.output!r} reads the teacher's weights as its {wanted}, but the teacher predicts "
                              f"{self.teacher.prediction_type!r} (use output {other})")
-        if isinstance(self.hybrid_sigma, bool) or not isinstance(self.hybrid_sigma, (int, float)) \
-                or not self.hybrid_sigma > 0:
+        if not _is_number(self.hybrid_sigma) or not self.hybrid_sigma > 0:
             raise ValueError(f"ConsistencyPolicyConfig.hybrid_sigma must be a number > 0, got {self.hybrid_sigma!r}")
-        if isinstance(self.noise_scale, bool) or not isinstance(self.noise_scale, (int, float)) \
-                or not 0 <= self.noise_scale <= 1:
+        if not _is_number(self.noise_scale) or not 0 <= self.noise_scale <= 1:
             raise ValueError(f"ConsistencyPolicyConfig.noise_scale must be a number in [0, 1], got {self.noise_scale!r}")
         self.resolve_sampler(None, self.num_inference_steps)
 
